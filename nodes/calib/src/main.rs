@@ -1,0 +1,2 @@
+//! `calib`: the arbicalib command-line tool.
+fn main() {}
