@@ -6,6 +6,22 @@
 //! - Camera optical frame: x right, y down, z forward. Body / vehicle frames per REP-103:
 //!   x forward, y left, z up. SI units everywhere: m, rad, s, m/s^2, tesla.
 //! - All geometry is `f64`.
+//!
+//! Modules: [`so3`] and [`se3`] (Lie-group helpers on nalgebra types; SE(3) tangents are
+//! `[rho; phi]`, translation first), [`robust`] (Huber / Cauchy / Tukey for IRLS), [`lm`] (dense
+//! Levenberg-Marquardt on manifolds), [`stats`], [`geodesic`] (icosphere coverage masks),
+//! `testing` (feature `testing`: numeric-Jacobian checker), and `camera`.
 #![deny(missing_docs)]
 
 pub mod camera;
+mod error;
+pub mod geodesic;
+pub mod lm;
+pub mod robust;
+pub mod se3;
+pub mod so3;
+pub mod stats;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
+
+pub use error::Error;

@@ -1,0 +1,819 @@
+//! The estimator proper, on reduced static sets (spec C.1-C.5).
+//!
+//! Everything here works in *normalised* units: each sensor's readings are divided by a scale
+//! (the median norm of its set means) so that the algebra is well conditioned whatever the
+//! physical unit (tesla readings are ~5e-5). [`crate::Calibrator`] converts back.
+use calib_core::lm::{self, LeastSquaresProblem, LmConfig};
+use calib_core::so3;
+use nalgebra::{
+    DMatrix, DVector, Matrix3, Matrix4, Rotation3, SMatrix, SVector, SymmetricEigen, Vector3, Vector4,
+};
+
+/// Reference gravity direction in the Earth frame (gauge, spec C.2).
+pub(crate) const G_EARTH: Vector3<f64> = Vector3::new(0.0, 0.0, 1.0);
+
+/// Upper-triangular entries of `K_a` in parameter order.
+pub(crate) const UPPER: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
+/// Earth field direction for a dip (elevation above the horizon, rad).
+pub(crate) fn field_dir(dip: f64) -> Vector3<f64> {
+    Vector3::new(dip.cos(), 0.0, dip.sin())
+}
+
+fn field_dir_derivative(dip: f64) -> Vector3<f64> {
+    Vector3::new(-dip.sin(), 0.0, dip.cos())
+}
+
+/// Sufficient statistics of one set in working units.
+#[derive(Clone, Debug)]
+pub(crate) struct WorkSet {
+    pub na: f64,
+    pub ya: Vector3<f64>,
+    pub sa: Matrix3<f64>,
+    pub nm: f64,
+    pub ym: Vector3<f64>,
+    pub sm: Matrix3<f64>,
+}
+
+/// Structure imposed on the noise covariances (spec C.6 proposal).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum NoiseModel {
+    /// Full 3x3 covariance (correlated axes).
+    #[default]
+    Full,
+    /// Diagonal covariance.
+    Diagonal,
+    /// `sigma^2 I`.
+    Isotropic,
+}
+
+/// Options of the refinement (working units).
+#[derive(Clone, Debug)]
+pub(crate) struct Options {
+    pub fixed_dip: Option<f64>,
+    /// Trusted accelerometer `(K_a, b_a)` in working units: never updated.
+    pub trusted_accel: Option<(Matrix3<f64>, Vector3<f64>)>,
+    pub noise_model: NoiseModel,
+    pub max_sweeps: usize,
+    pub sweep_rel_tol: f64,
+    pub joint_lm: bool,
+    /// false: stop after the initialisation (diagnostics)
+    pub refine: bool,
+}
+
+/// All unknowns (working units).
+#[derive(Clone, Debug)]
+pub(crate) struct Params {
+    pub ka: Matrix3<f64>,
+    pub ba: Vector3<f64>,
+    pub km: Matrix3<f64>,
+    pub bm: Vector3<f64>,
+    pub dip: f64,
+    /// body_from_earth per set.
+    pub rs: Vec<Rotation3<f64>>,
+}
+
+/// Result of [`refine`].
+#[derive(Clone, Debug)]
+pub(crate) struct Fit {
+    pub params: Params,
+    pub cov_a: Matrix3<f64>,
+    pub cov_m: Matrix3<f64>,
+    /// log-likelihood (working units) after each block of each sweep.
+    pub loglik_blocks: Vec<f64>,
+    /// log-likelihood after each sweep (and a last entry after the joint LM, if run).
+    pub loglik_sweeps: Vec<f64>,
+    pub sweeps: usize,
+    pub sweeps_converged: bool,
+    pub lm_termination: Option<lm::Termination>,
+    /// Covariance of the tangent parameters (layout of [`Layout`]); `None` if singular.
+    pub param_cov: Option<DMatrix<f64>>,
+    pub layout: Layout,
+}
+
+/// Column layout of the tangent parameter vector.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Layout {
+    /// offset of the 6 `K_a` upper entries then 3 `b_a` (None if trusted)
+    pub accel: Option<usize>,
+    /// offset of 9 `K_m` entries (row-major) then 3 `b_m`
+    pub mag: usize,
+    /// offset of the dip (None if fixed)
+    pub dip: Option<usize>,
+    /// offset of the first set rotation
+    pub rot: usize,
+    pub n: usize,
+}
+
+impl Layout {
+    pub fn new(opts: &Options, m: usize) -> Self {
+        let mut o = 0;
+        let accel = if opts.trusted_accel.is_none() {
+            o += 9;
+            Some(0)
+        } else {
+            None
+        };
+        let mag = o;
+        o += 12;
+        let dip = if opts.fixed_dip.is_none() {
+            o += 1;
+            Some(o - 1)
+        } else {
+            None
+        };
+        let rot = o;
+        Self {
+            accel,
+            mag,
+            dip,
+            rot,
+            n: rot + 3 * m,
+        }
+    }
+    /// Number of global (non-orientation) parameters.
+    pub fn globals(&self) -> usize {
+        self.rot
+    }
+}
+
+// ----------------------------------------------------------------------------- linear algebra
+
+/// Eigenvector of the smallest eigenvalue of `D^T D` (the null vector of `D` in the
+/// least-squares sense; works for fewer rows than columns too).
+fn null_vector(rows: &[DVector<f64>]) -> Option<DVector<f64>> {
+    let k = rows.first()?.len();
+    let mut dtd = DMatrix::<f64>::zeros(k, k);
+    for r in rows {
+        dtd += r * r.transpose();
+    }
+    let e = SymmetricEigen::new(dtd);
+    let (imin, _) = e
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    Some(e.eigenvectors.column(imin).into_owned())
+}
+
+/// Sphere fit `|y - b| = r` -> `(r I, b)`.
+fn sphere_fit(y: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+    let mut ata = Matrix4::<f64>::zeros();
+    let mut atb = Vector4::<f64>::zeros();
+    for p in y {
+        let a = Vector4::new(2.0 * p.x, 2.0 * p.y, 2.0 * p.z, 1.0);
+        ata += a * a.transpose();
+        atb += a * p.norm_squared();
+    }
+    let x = ata.cholesky()?.solve(&atb);
+    let b = Vector3::new(x[0], x[1], x[2]);
+    let r2 = x[3] + b.norm_squared();
+    (r2 > 0.0).then(|| (Matrix3::identity() * r2.sqrt(), b))
+}
+
+/// Centre of the best-fit sphere.
+pub(crate) fn sphere_centre(y: &[Vector3<f64>]) -> Option<Vector3<f64>> {
+    sphere_fit(y).map(|(_, b)| b)
+}
+
+/// Upper-triangular `K` with positive diagonal and `K K^T = c` ("reversed Cholesky").
+pub(crate) fn upper_cholesky(c: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    let j = Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0);
+    let l = (j * c * j).cholesky()?.l();
+    Some(j * l * j)
+}
+
+/// Algebraic ellipsoid fit (spec C.4.1) -> `(K upper-triangular, b)` with `|K^-1 (y - b)| ~ 1`.
+/// Falls back to a sphere fit for fewer than 10 points or a non-ellipsoidal quadric.
+pub(crate) fn ellipsoid_fit(y: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
+    if y.len() < 10 {
+        return sphere_fit(y);
+    }
+    let rows: Vec<DVector<f64>> = y
+        .iter()
+        .map(|p| {
+            DVector::from_vec(vec![
+                p.x * p.x,
+                p.y * p.y,
+                p.z * p.z,
+                2.0 * p.x * p.y,
+                2.0 * p.x * p.z,
+                2.0 * p.y * p.z,
+                p.x,
+                p.y,
+                p.z,
+                1.0,
+            ])
+        })
+        .collect();
+    let ellipsoid = || -> Option<(Matrix3<f64>, Vector3<f64>)> {
+        let v = null_vector(&rows)?;
+        let mut a = Matrix3::new(v[0], v[3], v[4], v[3], v[1], v[5], v[4], v[5], v[2]);
+        let mut beta = Vector3::new(v[6], v[7], v[8]);
+        let mut c = v[9];
+        let ev = SymmetricEigen::new(a).eigenvalues;
+        if ev.min() < 0.0 {
+            a = -a;
+            beta = -beta;
+            c = -c;
+        }
+        if SymmetricEigen::new(a).eigenvalues.min() <= 0.0 {
+            return None;
+        }
+        let b = -0.5 * a.cholesky()?.solve(&beta);
+        let scale = (b.transpose() * a * b)[0] - c;
+        if !(scale > 0.0) {
+            return None;
+        }
+        let a = a / scale;
+        let k = upper_cholesky(&a.try_inverse()?)?;
+        Some((k, b))
+    };
+    ellipsoid().or_else(|| sphere_fit(y))
+}
+
+/// Rotation `R` maximising `sum w o^T R r` (Wahba's problem; the SVD solution, equal to
+/// Davenport's q-method of spec C.4.3).
+pub(crate) fn wahba(obs: &[Vector3<f64>], refs: &[Vector3<f64>], w: &[f64]) -> Rotation3<f64> {
+    let mut b = Matrix3::zeros();
+    for ((o, r), wi) in obs.iter().zip(refs).zip(w) {
+        b += o * r.transpose() * *wi;
+    }
+    let svd = b.svd(true, true);
+    match (svd.u, svd.v_t) {
+        (Some(u), Some(vt)) => {
+            let d = (u.determinant() * vt.determinant()).signum();
+            let r = u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt;
+            Rotation3::from_matrix_unchecked(r)
+        }
+        _ => Rotation3::identity(),
+    }
+}
+
+/// Closest rotation (polar factor) and the mean singular value.
+fn project_so3(q: &Matrix3<f64>) -> Option<(Matrix3<f64>, f64)> {
+    let svd = q.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let d = (u.determinant() * vt.determinant()).signum();
+    Some((
+        u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt,
+        svd.singular_values.mean(),
+    ))
+}
+
+// ----------------------------------------------------------------------------- initialisation
+
+/// Initial parameters (spec C.4). `None` if the fits fail (degenerate data).
+pub(crate) fn initialise(sets: &[WorkSet], opts: &Options) -> Option<(Params, Matrix3<f64>, Matrix3<f64>)> {
+    let ya: Vec<Vector3<f64>> = sets.iter().map(|s| s.ya).collect();
+    let ym: Vec<Vector3<f64>> = sets.iter().map(|s| s.ym).collect();
+    let (ka, ba) = match &opts.trusted_accel {
+        Some((k, b)) => (*k, *b),
+        None => ellipsoid_fit(&ya)?,
+    };
+    let (km0, bm) = ellipsoid_fit(&ym)?;
+    let ka_inv = ka.try_inverse()?;
+    let km0_inv = km0.try_inverse()?;
+    let ua: Vec<Vector3<f64>> = ya.iter().map(|y| (ka_inv * (y - ba)).normalize()).collect();
+    let um: Vec<Vector3<f64>> = ym.iter().map(|y| (km0_inv * (y - bm)).normalize()).collect();
+    // ua^T Q um = sin(dip) for every set: homogeneous system in [vec(Q) row-major; d]
+    let rows: Vec<DVector<f64>> = ua
+        .iter()
+        .zip(&um)
+        .map(|(a, b)| {
+            let mut r = DVector::zeros(10);
+            for j in 0..3 {
+                for k in 0..3 {
+                    r[3 * j + k] = a[j] * b[k];
+                }
+            }
+            r[9] = -1.0;
+            r
+        })
+        .collect();
+    let mut x = null_vector(&rows)?;
+    let q_raw = Matrix3::from_row_slice(&x.as_slice()[..9]);
+    if q_raw.determinant() < 0.0 {
+        x = -x;
+    }
+    let q_raw = Matrix3::from_row_slice(&x.as_slice()[..9]);
+    let (q, sv) = project_so3(&q_raw)?;
+    let d = x[9] / sv;
+    let dip = match opts.fixed_dip {
+        Some(d) => d,
+        None => d.clamp(-1.0, 1.0).asin(),
+    };
+    let m = field_dir(dip);
+    let km = km0 * q.transpose();
+    let rs = ua
+        .iter()
+        .zip(&um)
+        .map(|(a, b)| wahba(&[*a, q * b], &[G_EARTH, m], &[1.0, 1.0]))
+        .collect();
+    let n = sets.len() as f64;
+    let cov_a = sets.iter().fold(Matrix3::zeros(), |acc, s| acc + s.sa) / n;
+    let cov_m = sets.iter().fold(Matrix3::zeros(), |acc, s| acc + s.sm) / n;
+    let p = Params {
+        ka,
+        ba,
+        km,
+        bm,
+        dip,
+        rs,
+    };
+    Some((p, cov_a, cov_m))
+}
+
+// ----------------------------------------------------------------------------- likelihood
+
+fn log_det_and_inv(c: &Matrix3<f64>) -> Option<(f64, Matrix3<f64>)> {
+    let ch = c.cholesky()?;
+    let ld = 2.0 * ch.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+    Some((ld, ch.inverse()))
+}
+
+/// Full Gaussian log-likelihood of the reduced data (spec C.3), including the constant.
+/// `-inf` if a covariance is not positive definite.
+pub(crate) fn loglik(sets: &[WorkSet], p: &Params, cov_a: &Matrix3<f64>, cov_m: &Matrix3<f64>) -> f64 {
+    let (Some((lda, wa)), Some((ldm, wm))) = (log_det_and_inv(cov_a), log_det_and_inv(cov_m)) else {
+        return f64::NEG_INFINITY;
+    };
+    let m = field_dir(p.dip);
+    let ln2pi = (2.0 * std::f64::consts::PI).ln();
+    let mut l = 0.0;
+    for (s, r) in sets.iter().zip(&p.rs) {
+        let ra = s.ya - (p.ka * (r * G_EARTH) + p.ba);
+        let rm = s.ym - (p.km * (r * m) + p.bm);
+        l -= 0.5 * s.na * (lda + (wa * s.sa).trace() + (ra.transpose() * wa * ra)[0] + 3.0 * ln2pi);
+        l -= 0.5 * s.nm * (ldm + (wm * s.sm).trace() + (rm.transpose() * wm * rm)[0] + 3.0 * ln2pi);
+    }
+    l
+}
+
+fn set_cost(s: &WorkSet, p: &Params, r: &Rotation3<f64>, wa: &Matrix3<f64>, wm: &Matrix3<f64>, m: &Vector3<f64>) -> f64 {
+    let ra = s.ya - (p.ka * (r * G_EARTH) + p.ba);
+    let rm = s.ym - (p.km * (r * m) + p.bm);
+    s.na * (ra.transpose() * wa * ra)[0] + s.nm * (rm.transpose() * wm * rm)[0]
+}
+
+// ----------------------------------------------------------------------------- blocks
+
+fn block_orientations(sets: &[WorkSet], p: &mut Params, wa: &Matrix3<f64>, wm: &Matrix3<f64>) {
+    let m = field_dir(p.dip);
+    let gx = so3::hat(&G_EARTH);
+    let mx = so3::hat(&m);
+    for (i, s) in sets.iter().enumerate() {
+        let mut r = p.rs[i];
+        let mut cost = set_cost(s, p, &r, wa, wm, &m);
+        for _ in 0..3 {
+            let ra = s.ya - (p.ka * (r * G_EARTH) + p.ba);
+            let rm = s.ym - (p.km * (r * m) + p.bm);
+            // r(w) = y - K R Exp(w) v ~ r0 + K R [v]x w
+            let ja = p.ka * r.matrix() * gx;
+            let jm = p.km * r.matrix() * mx;
+            let h = ja.transpose() * wa * ja * s.na + jm.transpose() * wm * jm * s.nm;
+            let g = ja.transpose() * wa * ra * s.na + jm.transpose() * wm * rm * s.nm;
+            let Some(ch) = h.cholesky() else { break };
+            let mut w = -ch.solve(&g);
+            // step halving keeps every block monotone in the likelihood
+            let mut accepted = false;
+            for _ in 0..8 {
+                let cand = so3::plus(&r, &w);
+                let c = set_cost(s, p, &cand, wa, wm, &m);
+                if c <= cost {
+                    r = cand;
+                    cost = c;
+                    accepted = true;
+                    break;
+                }
+                w *= 0.5;
+            }
+            if !accepted {
+                break;
+            }
+        }
+        p.rs[i] = r;
+    }
+}
+
+fn block_accel(sets: &[WorkSet], p: &mut Params, wa: &Matrix3<f64>) {
+    let mut ata = SMatrix::<f64, 9, 9>::zeros();
+    let mut atb = SVector::<f64, 9>::zeros();
+    for (s, r) in sets.iter().zip(&p.rs) {
+        let z = r * G_EARTH;
+        let mut a = SMatrix::<f64, 3, 9>::zeros();
+        for (k, &(row, col)) in UPPER.iter().enumerate() {
+            a[(row, k)] = z[col];
+        }
+        a.fixed_view_mut::<3, 3>(0, 6).copy_from(&Matrix3::identity());
+        let aw = a.transpose() * wa * s.na;
+        ata += aw * a;
+        atb += aw * s.ya;
+    }
+    if let Some(ch) = ata.cholesky() {
+        let x = ch.solve(&atb);
+        let mut ka = Matrix3::zeros();
+        for (k, &(row, col)) in UPPER.iter().enumerate() {
+            ka[(row, col)] = x[k];
+        }
+        p.ka = ka;
+        p.ba = Vector3::new(x[6], x[7], x[8]);
+    }
+}
+
+fn block_mag(sets: &[WorkSet], p: &mut Params) {
+    // identical Sigma_m and regressors for all three rows: GLS = OLS (spec C.5.3)
+    let m = field_dir(p.dip);
+    let mut xtx = Matrix4::<f64>::zeros();
+    let mut xty = SMatrix::<f64, 4, 3>::zeros();
+    for (s, r) in sets.iter().zip(&p.rs) {
+        let z = r * m;
+        let x = Vector4::new(z.x, z.y, z.z, 1.0);
+        xtx += x * x.transpose() * s.nm;
+        xty += x * s.ym.transpose() * s.nm;
+    }
+    if let Some(ch) = xtx.cholesky() {
+        let b = ch.solve(&xty);
+        p.km = b.fixed_view::<3, 3>(0, 0).transpose();
+        p.bm = b.row(3).transpose();
+    }
+}
+
+fn mag_cost(sets: &[WorkSet], p: &Params, dip: f64, wm: &Matrix3<f64>) -> f64 {
+    let m = field_dir(dip);
+    sets.iter()
+        .zip(&p.rs)
+        .map(|(s, r)| {
+            let rm = s.ym - (p.km * (r * m) + p.bm);
+            s.nm * (rm.transpose() * wm * rm)[0]
+        })
+        .sum()
+}
+
+fn block_dip(sets: &[WorkSet], p: &mut Params, wm: &Matrix3<f64>) {
+    let mut cost = mag_cost(sets, p, p.dip, wm);
+    for _ in 0..3 {
+        let m = field_dir(p.dip);
+        let dm = field_dir_derivative(p.dip);
+        let (mut num, mut den) = (0.0, 0.0);
+        for (s, r) in sets.iter().zip(&p.rs) {
+            let res = s.ym - (p.km * (r * m) + p.bm);
+            let j = p.km * (r * dm);
+            num += s.nm * (j.transpose() * wm * res)[0];
+            den += s.nm * (j.transpose() * wm * j)[0];
+        }
+        if !(den > 0.0) {
+            return;
+        }
+        let mut step = num / den;
+        let mut accepted = false;
+        for _ in 0..8 {
+            let c = mag_cost(sets, p, p.dip + step, wm);
+            if c <= cost {
+                p.dip += step;
+                cost = c;
+                accepted = true;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !accepted {
+            return;
+        }
+    }
+}
+
+fn project_noise(c: Matrix3<f64>, model: NoiseModel) -> Matrix3<f64> {
+    match model {
+        NoiseModel::Full => (c + c.transpose()) * 0.5,
+        NoiseModel::Diagonal => Matrix3::from_diagonal(&c.diagonal()),
+        NoiseModel::Isotropic => Matrix3::identity() * (c.trace() / 3.0),
+    }
+}
+
+/// Closed-form ML covariances given the means (spec C.5.5).
+pub(crate) fn noise_ml(sets: &[WorkSet], p: &Params, model: NoiseModel) -> (Matrix3<f64>, Matrix3<f64>) {
+    let m = field_dir(p.dip);
+    let (mut ca, mut cm, mut na, mut nm) = (Matrix3::zeros(), Matrix3::zeros(), 0.0, 0.0);
+    for (s, r) in sets.iter().zip(&p.rs) {
+        let ra = s.ya - (p.ka * (r * G_EARTH) + p.ba);
+        let rm = s.ym - (p.km * (r * m) + p.bm);
+        ca += (s.sa + ra * ra.transpose()) * s.na;
+        cm += (s.sm + rm * rm.transpose()) * s.nm;
+        na += s.na;
+        nm += s.nm;
+    }
+    (project_noise(ca / na, model), project_noise(cm / nm, model))
+}
+
+// ----------------------------------------------------------------------------- joint problem
+
+/// Whitened mean residuals at fixed noise: `sqrt(n) L^-1 (mu - y)` per set and sensor.
+pub(crate) struct Joint<'a> {
+    pub sets: &'a [WorkSet],
+    pub la_inv: Matrix3<f64>,
+    pub lm_inv: Matrix3<f64>,
+    pub layout: Layout,
+}
+
+impl<'a> Joint<'a> {
+    pub fn new(sets: &'a [WorkSet], cov_a: &Matrix3<f64>, cov_m: &Matrix3<f64>, layout: Layout) -> Option<Self> {
+        let la_inv = cov_a.cholesky()?.l().try_inverse()?;
+        let lm_inv = cov_m.cholesky()?.l().try_inverse()?;
+        Some(Self {
+            sets,
+            la_inv,
+            lm_inv,
+            layout,
+        })
+    }
+}
+
+impl LeastSquaresProblem for Joint<'_> {
+    type Params = Params;
+    fn num_params(&self) -> usize {
+        self.layout.n
+    }
+    fn residuals(&self, p: &Params) -> DVector<f64> {
+        let m = field_dir(p.dip);
+        let mut out = DVector::zeros(6 * self.sets.len());
+        for (i, (s, r)) in self.sets.iter().zip(&p.rs).enumerate() {
+            let ra = self.la_inv * (p.ka * (r * G_EARTH) + p.ba - s.ya) * s.na.sqrt();
+            let rm = self.lm_inv * (p.km * (r * m) + p.bm - s.ym) * s.nm.sqrt();
+            out.fixed_rows_mut::<3>(6 * i).copy_from(&ra);
+            out.fixed_rows_mut::<3>(6 * i + 3).copy_from(&rm);
+        }
+        out
+    }
+    fn jacobian(&self, p: &Params) -> Option<DMatrix<f64>> {
+        let ly = self.layout;
+        let m = field_dir(p.dip);
+        let dm = field_dir_derivative(p.dip);
+        let mut j = DMatrix::zeros(6 * self.sets.len(), ly.n);
+        for (i, (s, r)) in self.sets.iter().zip(&p.rs).enumerate() {
+            let (wa, wm) = (self.la_inv * s.na.sqrt(), self.lm_inv * s.nm.sqrt());
+            let z = r * G_EARTH;
+            let x = r * m;
+            let (ra, rm) = (6 * i, 6 * i + 3);
+            if let Some(o) = ly.accel {
+                for (k, &(row, col)) in UPPER.iter().enumerate() {
+                    // d mu / d K_a(row, col) = z_col e_row
+                    let d = wa.column(row) * z[col];
+                    j.fixed_view_mut::<3, 1>(ra, o + k).copy_from(&d);
+                }
+                j.fixed_view_mut::<3, 3>(ra, o + 6).copy_from(&wa);
+            }
+            for row in 0..3 {
+                for col in 0..3 {
+                    let d = wm.column(row) * x[col];
+                    j.fixed_view_mut::<3, 1>(rm, ly.mag + 3 * row + col).copy_from(&d);
+                }
+            }
+            j.fixed_view_mut::<3, 3>(rm, ly.mag + 9).copy_from(&wm);
+            if let Some(o) = ly.dip {
+                j.fixed_view_mut::<3, 1>(rm, o).copy_from(&(wm * p.km * (r * dm)));
+            }
+            // d(K R Exp(w) v)/dw = -K R [v]x
+            let c = ly.rot + 3 * i;
+            j.fixed_view_mut::<3, 3>(ra, c)
+                .copy_from(&(-wa * p.ka * r.matrix() * so3::hat(&G_EARTH)));
+            j.fixed_view_mut::<3, 3>(rm, c).copy_from(&(-wm * p.km * r.matrix() * so3::hat(&m)));
+        }
+        Some(j)
+    }
+    fn retract(&self, p: &Params, d: &DVector<f64>) -> Params {
+        let ly = self.layout;
+        let mut q = p.clone();
+        if let Some(o) = ly.accel {
+            for (k, &(row, col)) in UPPER.iter().enumerate() {
+                q.ka[(row, col)] += d[o + k];
+            }
+            for k in 0..3 {
+                q.ba[k] += d[o + 6 + k];
+            }
+        }
+        for row in 0..3 {
+            for col in 0..3 {
+                q.km[(row, col)] += d[ly.mag + 3 * row + col];
+            }
+        }
+        for k in 0..3 {
+            q.bm[k] += d[ly.mag + 9 + k];
+        }
+        if let Some(o) = ly.dip {
+            q.dip += d[o];
+        }
+        for (i, r) in q.rs.iter_mut().enumerate() {
+            let c = ly.rot + 3 * i;
+            *r = so3::plus(r, &Vector3::new(d[c], d[c + 1], d[c + 2]));
+        }
+        q
+    }
+}
+
+// ----------------------------------------------------------------------------- driver
+
+/// Block-coordinate ML refinement (spec C.5) followed by a joint LM at fixed noise and a final
+/// noise update; then the parameter covariance `(J^T J)^-1` of the whitened residuals.
+pub(crate) fn refine(sets: &[WorkSet], init: Params, cov_a0: Matrix3<f64>, cov_m0: Matrix3<f64>, opts: &Options) -> Fit {
+    let mut p = init;
+    let (mut cov_a, mut cov_m) = (project_noise(cov_a0, opts.noise_model), project_noise(cov_m0, opts.noise_model));
+    // guard against an initial covariance that is singular (e.g. quantised readings): the
+    // first ML update adds the residual scatter
+    if cov_a.cholesky().is_none() || cov_m.cholesky().is_none() {
+        let (a, m) = noise_ml(sets, &p, opts.noise_model);
+        cov_a = a;
+        cov_m = m;
+    }
+    let mut blocks = vec![loglik(sets, &p, &cov_a, &cov_m)];
+    let mut sweeps_ll = Vec::new();
+    let mut prev = blocks[0];
+    let mut sweeps = 0;
+    let mut converged = false;
+    let max_sweeps = if opts.refine { opts.max_sweeps } else { 0 };
+    for _ in 0..max_sweeps {
+        sweeps += 1;
+        let (Some((_, wa)), Some((_, wm))) = (log_det_and_inv(&cov_a), log_det_and_inv(&cov_m)) else {
+            break;
+        };
+        block_orientations(sets, &mut p, &wa, &wm);
+        blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+        if opts.trusted_accel.is_none() {
+            block_accel(sets, &mut p, &wa);
+            blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+        }
+        block_mag(sets, &mut p);
+        blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+        if opts.fixed_dip.is_none() {
+            block_dip(sets, &mut p, &wm);
+            blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+        }
+        let (a, m) = noise_ml(sets, &p, opts.noise_model);
+        cov_a = a;
+        cov_m = m;
+        let ll = loglik(sets, &p, &cov_a, &cov_m);
+        blocks.push(ll);
+        sweeps_ll.push(ll);
+        if (ll - prev).abs() <= opts.sweep_rel_tol * ll.abs().max(1.0) {
+            converged = true;
+            break;
+        }
+        prev = ll;
+    }
+    let layout = Layout::new(opts, sets.len());
+    let mut lm_termination = None;
+    if opts.joint_lm && opts.refine {
+        if let Some(problem) = Joint::new(sets, &cov_a, &cov_m, layout) {
+            let cfg = LmConfig {
+                max_iterations: 30,
+                ..LmConfig::default()
+            };
+            if let Ok(rep) = lm::solve(&problem, p.clone(), &cfg) {
+                lm_termination = Some(rep.termination);
+                let cand = rep.params;
+                if loglik(sets, &cand, &cov_a, &cov_m) >= loglik(sets, &p, &cov_a, &cov_m) {
+                    p = cand;
+                }
+                blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+                let (a, m) = noise_ml(sets, &p, opts.noise_model);
+                cov_a = a;
+                cov_m = m;
+                let ll = loglik(sets, &p, &cov_a, &cov_m);
+                blocks.push(ll);
+                sweeps_ll.push(ll);
+            }
+        }
+    }
+    let param_cov = Joint::new(sets, &cov_a, &cov_m, layout).and_then(|pr| {
+        let j = pr.jacobian(&p)?;
+        (j.transpose() * &j).cholesky().map(|c| c.inverse())
+    });
+    Fit {
+        params: p,
+        cov_a,
+        cov_m,
+        loglik_blocks: blocks,
+        loglik_sweeps: sweeps_ll,
+        sweeps,
+        sweeps_converged: converged,
+        lm_termination,
+        param_cov,
+        layout,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use calib_core::testing::{DEFAULT_STEP, check_problem_jacobian};
+    use calib_synth::imu::{ImuScenario, generate_sets};
+
+    fn work_sets(n_sets: usize, seed: u64) -> (Vec<WorkSet>, calib_synth::imu::ImuTruth, f64, f64) {
+        let sc = ImuScenario::benign(n_sets, 50);
+        let data = generate_sets(&sc, 50, seed);
+        let sa = 9.80665;
+        let sm = 50e-6;
+        let sets = data
+            .sets
+            .iter()
+            .map(|(a, m)| {
+                let stat = |v: &[Vector3<f64>], s: f64| {
+                    let n = v.len() as f64;
+                    let mean = v.iter().sum::<Vector3<f64>>() / n / s;
+                    let sc = v
+                        .iter()
+                        .fold(Matrix3::zeros(), |acc, x| acc + (x / s - mean) * (x / s - mean).transpose())
+                        / n;
+                    (n, mean, sc)
+                };
+                let (na, ya, sa_) = stat(a, sa);
+                let (nm, ym, sm_) = stat(m, sm);
+                WorkSet {
+                    na,
+                    ya,
+                    sa: sa_,
+                    nm,
+                    ym,
+                    sm: sm_,
+                }
+            })
+            .collect();
+        (sets, data.truth, sa, sm)
+    }
+
+    fn opts() -> Options {
+        Options {
+            fixed_dip: None,
+            trusted_accel: None,
+            noise_model: NoiseModel::Full,
+            max_sweeps: 200,
+            sweep_rel_tol: 1e-12,
+            joint_lm: true,
+            refine: true,
+        }
+    }
+
+    #[test]
+    fn upper_cholesky_and_wahba_conventions() {
+        let c = Matrix3::new(4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0);
+        let k = upper_cholesky(&c).unwrap();
+        assert!((k * k.transpose() - c).norm() < 1e-12);
+        assert!(k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && k.diagonal().min() > 0.0);
+        // o = R r must give back R
+        let r = so3::exp(&Vector3::new(0.3, -1.2, 2.0));
+        let refs = [Vector3::z(), Vector3::new(0.6, 0.0, 0.8)];
+        let obs = [r * refs[0], r * refs[1]];
+        assert!(so3::angle_between(&wahba(&obs, &refs, &[1.0, 1.0]), &r) < 1e-12);
+    }
+
+    #[test]
+    fn ellipsoid_fit_recovers_exact_ellipsoid() {
+        let k = Matrix3::new(1.2, 0.1, -0.05, 0.0, 0.9, 0.03, 0.0, 0.0, 1.1);
+        let b = Vector3::new(0.3, -0.2, 0.1);
+        let pts: Vec<Vector3<f64>> = (0..30)
+            .map(|i| {
+                let t = i as f64 * 2.399_963;
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / 30.0;
+                let r = (1.0 - z * z).sqrt();
+                k * Vector3::new(r * t.cos(), r * t.sin(), z) + b
+            })
+            .collect();
+        let (kf, bf) = ellipsoid_fit(&pts).unwrap();
+        assert!((kf - k).norm() < 1e-8 && (bf - b).norm() < 1e-8, "{kf} {bf}");
+        // fewer than 10 points: sphere fallback still finds the centre of a sphere
+        let sph: Vec<Vector3<f64>> = pts.iter().take(8).map(|p| (k.try_inverse().unwrap() * (p - b)) * 2.0 + b).collect();
+        let (ks, bs) = ellipsoid_fit(&sph).unwrap();
+        assert!((bs - b).norm() < 1e-9 && (ks[(0, 0)] - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn joint_jacobian_matches_numeric_and_respects_gauge() {
+        let (sets, truth, sa, sm) = work_sets(12, 4);
+        let o = opts();
+        let (p, ca, cm) = initialise(&sets, &o).unwrap();
+        let layout = Layout::new(&o, sets.len());
+        assert_eq!(layout.globals(), 22);
+        let pr = Joint::new(&sets, &ca, &cm, layout).unwrap();
+        let chk = check_problem_jacobian(&pr, &p, DEFAULT_STEP, 1e-3).unwrap();
+        // residuals are O(sqrt(n) * offset / sigma) ~ 1e3: central differences give ~1e-6 abs
+        assert!(chk.passes(1e-4, 1e-6), "{chk:?}");
+        // gauge: estimate keeps K_a upper-triangular and the field in the x-z plane
+        let fit = refine(&sets, p, ca, cm, &o);
+        let ka = fit.params.ka;
+        assert!(ka[(1, 0)] == 0.0 && ka[(2, 0)] == 0.0 && ka[(2, 1)] == 0.0 && ka.diagonal().min() > 0.0);
+        assert!(fit.param_cov.is_some(), "gauge fixed: J^T J must be invertible");
+        assert!((fit.params.dip - truth.dip_rad).abs() < 0.01);
+        let _ = (sa, sm);
+        // the trusted-accelerometer / fixed-dip variants drop their columns
+        let o2 = Options {
+            fixed_dip: Some(0.5),
+            trusted_accel: Some((ka, fit.params.ba)),
+            ..opts()
+        };
+        let l2 = Layout::new(&o2, sets.len());
+        assert_eq!(l2.globals(), 12);
+        let pr2 = Joint::new(&sets, &ca, &cm, l2).unwrap();
+        let chk2 = check_problem_jacobian(&pr2, &fit.params, DEFAULT_STEP, 1e-3).unwrap();
+        assert!(chk2.passes(1e-4, 1e-6), "{chk2:?}");
+    }
+}

@@ -1,0 +1,56 @@
+//! Multi-LiDAR extrinsic calibration (CaLiV-style, spec `multilidar.md` part B): a vehicle
+//! drives past a static target; every sweep of every LiDAR is put in the world with the vehicle
+//! pose and the initial extrinsic, all target sweeps are registered jointly to one Gaussian
+//! mixture, and the registration corrections are explained by one extrinsic error per sensor.
+//!
+//! Entry points: [`Calibrator`] (`new` / `push` / `progress` / `solve`, with [`Config`],
+//! [`Observation`], [`Progress`], [`Report`]); the parts are public for tests and tools:
+//! [`ukf`] (vehicle-pose filter and smoother), [`extract`] (target extraction),
+//! [`registration`] (joint GMM registration), [`solve`] (two-stage solve and observability),
+//! [`direct`] (static overlapping-view mode).
+//!
+//! Conventions: transforms `a_from_b`; the vehicle frame is REP-103 (x forward, y left, z up);
+//! the world frame is local metric (x east, y north, z up). SI units. Result:
+//! `vehicle_from_lidar` per sensor and `reference_from_lidar` (sensor-to-sensor).
+//!
+//! Residuals. With `T_e,j` the vehicle pose of sweep `j`, `T_s^0` the initial extrinsic and
+//! `E_s = T_s^0 T_s^-1` its error, sweep `j`'s world cloud is `T_e,j E_s T_e,j^-1` times the true
+//! one. The registration returns `T_R,j` (model_from_world) and at the true errors
+//! `T_g,j = T_R,j T_e,j E_s T_e,j^-1` is the same for every view. The solve minimises the robust
+//! sum over all view pairs of `|T_g,i^-1 c - T_g,j^-1 c|^2` over the 8 corners `c` of the target's
+//! bounding box ([`solve`]). The registration residuals are in [`registration`].
+//!
+//! Observability (spec B.6). On a straight drive the roll about the travel direction and all
+//! sensor-to-vehicle translations are undetermined; pitch and yaw are determined. On a curve all
+//! rotations are determined, x/y translations weakly, z never (planar motion). A pure circular arc
+//! couples yaw with x/y translation; a U-turn with straight approach and exit breaks that.
+//! Sensor-to-sensor transforms are determined on both when every sensor sees the target.
+//! The solve finds the undetermined directions from the actual trajectory (eigen-analysis of the
+//! Gauss-Newton Hessian, predicted standard deviation against a limit), holds them at the initial
+//! value and reports them in [`Observability`]. [`Progress`] asks for a curve until the heading
+//! has changed by `ready_min_heading_change_rad`.
+//!
+//! Covariances are Gauss-Newton covariances scaled by the residual variance; the pair residuals
+//! share views, so the naive pair covariance is multiplied by `M/2` (`M` views), which makes it
+//! that of the equivalent per-view least-squares problem.
+#![deny(missing_docs)]
+
+mod calibrator;
+pub mod direct;
+mod error;
+pub mod extract;
+mod mathx;
+mod observation;
+pub mod registration;
+pub mod solve;
+pub mod ukf;
+
+pub use calibrator::{
+    Calibrator, Config, Estimate, InputCounts, Mode, Observability, Progress, Report, Residuals,
+    TargetRegion, Termination, Usage,
+};
+pub use error::Error;
+pub use observation::{
+    Accepted, GnssMeasurement, ImuMeasurement, Observation, OdometryMeasurement, PoseMeasurement,
+    Rejected, Sweep,
+};

@@ -1,0 +1,74 @@
+//! Monte-Carlo accuracy study on synthetic fields (spec §6.4): 1° noise, 10 % outliers,
+//! 80x60 fields of a 640x480 image, all four models, N = 1 and 5 views.
+//!
+//! `cargo run --release -p calib-perspective --example accuracy -- [seeds]`
+use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
+use calib_synth::perspective::{FieldCameraKind, FieldNoise, SynthFields, random_scene};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn obs(f: &SynthFields) -> FieldObservation {
+    FieldObservation {
+        stamp_ns: 0,
+        image_width: 640,
+        image_height: 480,
+        fields: PerspectiveFields {
+            width: f.width,
+            height: f.height,
+            up: f.up.clone(),
+            latitude: f.latitude.clone(),
+            up_confidence: f.up_confidence.clone(),
+            latitude_confidence: f.latitude_confidence.clone(),
+        },
+        gravity_prior: None,
+        effective_samples: None,
+    }
+}
+
+fn pct(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn main() {
+    let seeds: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(50);
+    let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
+    for (kind, model) in [
+        (FieldCameraKind::Pinhole, FieldModel::Pinhole),
+        (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial),
+        (FieldCameraKind::Division, FieldModel::Division),
+        (FieldCameraKind::Ucm, FieldModel::Ucm),
+    ] {
+        for n in [1usize, 5] {
+            let (mut ev, mut eg, mut ek, mut it) = (vec![], vec![], vec![], vec![]);
+            let mut fails = 0;
+            for seed in 0..seeds {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                let sc = random_scene(kind, 5, 640, 480, &mut rng);
+                let fields = sc.fields(80, 60, &noise, &mut rng);
+                let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap();
+                for f in fields.iter().take(n) {
+                    cal.push(&obs(f)).unwrap();
+                }
+                let rep = cal.solve().unwrap();
+                let Some(vfov) = rep.estimate.vfov_rad else {
+                    fails += 1;
+                    continue;
+                };
+                ev.push((vfov - sc.vfov_rad()).abs().to_degrees());
+                let g = rep.estimate.views.iter().zip(&sc.ups).map(|(v, u)| v.up_in_camera.dot(u).clamp(-1.0, 1.0).acos().to_degrees()).fold(0.0, f64::max);
+                eg.push(g);
+                ek.push((rep.estimate.distortion - sc.distortion()).abs());
+                it.push(rep.iterations as f64);
+            }
+            let succ = ev.iter().zip(&eg).filter(|(a, b)| **a < 1.0 && **b < 1.0).count();
+            println!(
+                "{:13} N={n}: success {succ}/{seeds} (unobservable {fails})  vfov err median {:.4}° p90 {:.4}° max {:.3}°  gravity err median {:.4}° p90 {:.4}° max {:.3}°  |dk| median {:.4}  iters median {}",
+                model.name(),
+                pct(&mut ev.clone(), 0.5), pct(&mut ev.clone(), 0.9), pct(&mut ev, 1.0),
+                pct(&mut eg.clone(), 0.5), pct(&mut eg.clone(), 0.9), pct(&mut eg, 1.0),
+                pct(&mut ek, 0.5), pct(&mut it, 0.5)
+            );
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Classical field extraction (spec §6.1). Not yet written.

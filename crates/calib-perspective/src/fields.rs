@@ -1,0 +1,201 @@
+//! Input fields and their preparation (validation, masking, pixel geometry).
+use nalgebra::Vector3;
+
+use crate::Error;
+
+/// Dense perspective fields of one view, row major, `width x height` entries each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerspectiveFields {
+    /// Field width (pixels of the field grid).
+    pub width: usize,
+    /// Field height.
+    pub height: usize,
+    /// Up direction in the image (x right, y down); need not be unit length.
+    pub up: Vec<[f32; 2]>,
+    /// Latitude of each pixel's ray, radians.
+    pub latitude: Vec<f32>,
+    /// Confidence of the up field in [0, 1] (0 ignores the pixel).
+    pub up_confidence: Vec<f32>,
+    /// Confidence of the latitude field in [0, 1]; all zero for an up-only field.
+    pub latitude_confidence: Vec<f32>,
+}
+
+/// Prior on a view's gravity direction, e.g. from an IMU.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GravityPrior {
+    /// Direction of physical gravity (pointing down) in the camera optical frame.
+    pub gravity_in_camera: Vector3<f64>,
+    /// Isotropic standard deviation of that direction, radians.
+    pub sigma_rad: f64,
+}
+
+/// One view: its fields, the image they describe, and optional side information.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldObservation {
+    /// Timestamp of the image, nanoseconds (only carried through to the report).
+    pub stamp_ns: i64,
+    /// Width of the full-resolution image, pixels.
+    pub image_width: u32,
+    /// Height of the full-resolution image, pixels.
+    pub image_height: u32,
+    /// The fields (any resolution that is the image scaled by one factor).
+    pub fields: PerspectiveFields,
+    /// Optional gravity prior.
+    pub gravity_prior: Option<GravityPrior>,
+    /// Effective number of independent samples in this view's fields, if the pixels are
+    /// correlated (a classical field built from L segments has about L). `None`: every
+    /// pixel independent. The covariance is inflated by (used pixels) / this.
+    pub effective_samples: Option<f64>,
+}
+
+/// One field pixel prepared for the solver (compact; offsets in full-resolution pixels
+/// relative to the principal point).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Px {
+    pub dx: f32,
+    pub dy: f32,
+    pub up: [f32; 2],
+    pub sin_lat: f32,
+    pub c_up: f32,
+    pub c_lat: f32,
+    pub row: u16,
+    pub col: u16,
+}
+
+/// A validated view.
+#[derive(Debug, Clone)]
+pub(crate) struct View {
+    pub stamp_ns: i64,
+    pub px: Vec<Px>,
+    pub field_width: usize,
+    pub field_height: usize,
+    pub rejected: usize,
+    /// Unit up direction prior and its information (1/σ²).
+    pub up_prior: Option<(Vector3<f64>, f64)>,
+    /// Covariance inflation for correlated pixels (>= 1).
+    pub inflation: f64,
+    pub has_latitude: bool,
+}
+
+/// Minimum usable pixels per view.
+pub(crate) const MIN_PIXELS: usize = 16;
+
+/// Validate and prepare a view for an image of `w x h` with principal point `c`.
+pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error> {
+    let f = &obs.fields;
+    let n = f.width * f.height;
+    for (what, got) in [
+        ("up", f.up.len()),
+        ("latitude", f.latitude.len()),
+        ("up_confidence", f.up_confidence.len()),
+        ("latitude_confidence", f.latitude_confidence.len()),
+    ] {
+        if got != n || n == 0 {
+            return Err(Error::FieldBufferSize {
+                what,
+                got,
+                expected: n,
+                width: f.width,
+                height: f.height,
+            });
+        }
+    }
+    let sx = obs.image_width as f64 / f.width as f64;
+    let sy = obs.image_height as f64 / f.height as f64;
+    if !(sx > 0.0 && (sx - sy).abs() <= 1e-6 * sx) || f.width > u16::MAX as usize || f.height > u16::MAX as usize {
+        return Err(Error::ResolutionMismatch {
+            field_width: f.width,
+            field_height: f.height,
+            image_width: obs.image_width,
+            image_height: obs.image_height,
+            sx,
+            sy,
+        });
+    }
+    let s = sx;
+    let mut px = Vec::with_capacity(n);
+    let (mut non_finite, mut zero_confidence) = (0, 0);
+    let mut has_latitude = false;
+    for row in 0..f.height {
+        for col in 0..f.width {
+            let i = row * f.width + col;
+            let [ux, uy] = f.up[i];
+            let lat = f.latitude[i];
+            let (mut cu, mut cl) = (f.up_confidence[i], f.latitude_confidence[i]);
+            let norm = (ux * ux + uy * uy).sqrt();
+            let up_ok = norm.is_finite() && norm > 1e-6 && cu.is_finite() && cu > 0.0;
+            let lat_ok = lat.is_finite() && lat.abs() <= 1.5708 && cl.is_finite() && cl > 0.0;
+            if !(ux.is_finite() && uy.is_finite() && lat.is_finite() && cu.is_finite() && cl.is_finite()) {
+                non_finite += 1;
+            }
+            if !up_ok {
+                cu = 0.0;
+            }
+            if !lat_ok {
+                cl = 0.0;
+            }
+            if cu == 0.0 && cl == 0.0 {
+                if up_ok || lat_ok || (f.up_confidence[i] <= 0.0 && f.latitude_confidence[i] <= 0.0) {
+                    zero_confidence += 1;
+                }
+                continue;
+            }
+            has_latitude |= cl > 0.0;
+            let (nx, ny) = if up_ok { (ux / norm, uy / norm) } else { (0.0, -1.0) };
+            // Field pixel (row, col) has full-resolution centre (s·col + (s−1)/2, ...).
+            px.push(Px {
+                dx: (s * col as f64 + (s - 1.0) / 2.0 - c[0]) as f32,
+                dy: (s * row as f64 + (s - 1.0) / 2.0 - c[1]) as f32,
+                up: [nx, ny],
+                sin_lat: if lat_ok { lat.sin() } else { 0.0 },
+                c_up: cu,
+                c_lat: cl,
+                row: row as u16,
+                col: col as u16,
+            });
+        }
+    }
+    if px.len() < MIN_PIXELS {
+        return Err(Error::TooFewPixels {
+            valid: px.len(),
+            min: MIN_PIXELS,
+            non_finite,
+            zero_confidence,
+        });
+    }
+    let up_prior = match obs.gravity_prior {
+        Some(g) => {
+            let n = g.gravity_in_camera.norm();
+            if !(n.is_finite() && n > 0.0 && g.sigma_rad.is_finite() && g.sigma_rad > 0.0) {
+                return Err(Error::InvalidConfig {
+                    field: "gravity_prior.sigma_rad",
+                    value: g.sigma_rad,
+                    why: "gravity prior needs a finite non-zero direction and sigma > 0",
+                });
+            }
+            Some((-g.gravity_in_camera / n, 1.0 / (g.sigma_rad * g.sigma_rad)))
+        }
+        None => None,
+    };
+    let inflation = match obs.effective_samples {
+        Some(e) if e.is_finite() && e > 0.0 => (px.len() as f64 / e).max(1.0),
+        Some(e) => {
+            return Err(Error::InvalidConfig {
+                field: "effective_samples",
+                value: e,
+                why: "must be finite and > 0",
+            });
+        }
+        None => 1.0,
+    };
+    Ok(View {
+        stamp_ns: obs.stamp_ns,
+        rejected: n - px.len(),
+        px,
+        field_width: f.width,
+        field_height: f.height,
+        up_prior,
+        inflation,
+        has_latitude,
+    })
+}

@@ -1,0 +1,346 @@
+//! Levenberg–Marquardt over (per-view up direction, shared log f and k) with a Schur
+//! complement over the per-view gravity blocks (spec §4.3–4.7).
+use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
+
+use crate::fields::View;
+use crate::model::{FieldModel, UpFrame, eval_pixel};
+use crate::sphere::{sphere_plus, tangent_basis};
+
+/// Solver settings derived from the public config.
+#[derive(Debug, Clone)]
+pub(crate) struct Settings {
+    pub model: FieldModel,
+    pub sigma_up: f64,
+    pub sigma_lat: f64,
+    pub huber: f64,
+    pub use_up: bool,
+    pub use_lat: bool,
+    /// (ℓ0, information on ℓ).
+    pub focal_prior: Option<(f64, f64)>,
+    /// (k0, information on k).
+    pub distortion_prior: Option<(f64, f64)>,
+    pub l_range: (f64, f64),
+    pub k_range: (f64, f64),
+    pub max_iterations: usize,
+    pub cost_tolerance: f64,
+    pub step_tolerance: f64,
+    pub lambda0: f64,
+}
+
+/// Estimated state.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct State {
+    pub ups: Vec<Vector3<f64>>,
+    pub l: f64,
+    pub k: f64,
+}
+
+/// Linearisation of one view: Gauss–Newton blocks in (δ1, δ2, ℓ, k).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct ViewLin {
+    pub cost: f64,
+    pub h: [[f64; 4]; 4],
+    pub g: [f64; 4],
+    /// Σ sᵢsᵢᵀ of the per-pixel scores (sandwich "meat"), only when requested.
+    pub meat: [[f64; 4]; 4],
+    pub used: usize,
+}
+
+/// Why the LM stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Termination {
+    /// Relative cost decrease below the tolerance.
+    CostConverged,
+    /// Step norm below the tolerance.
+    StepConverged,
+    /// No step decreased the cost even with the largest damping.
+    DampingSaturated,
+    /// Iteration limit reached.
+    MaxIterations,
+}
+
+#[inline]
+fn huber(s: f64, h: f64) -> (f64, f64) {
+    if s <= h * h {
+        (s, 1.0)
+    } else {
+        let r = s.sqrt();
+        (2.0 * h * r - h * h, h / r)
+    }
+}
+
+#[inline]
+fn add_outer<const N: usize>(h: &mut [[f64; 4]; 4], a: f64, j: &[f64; 4]) {
+    for r in 0..N {
+        let ar = a * j[r];
+        for c in r..N {
+            h[r][c] += ar * j[c];
+        }
+    }
+}
+
+impl Settings {
+    pub fn p(&self) -> usize {
+        self.model.num_intrinsics()
+    }
+
+    /// Linearise (or, with `jac = false`, only cost) one view.
+    pub fn lin_view(&self, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool, meat: bool) -> ViewLin {
+        match self.p() {
+            1 => self.lin_view_n::<3>(v, u, l, k, jac, meat),
+            _ => self.lin_view_n::<4>(v, u, l, k, jac, meat),
+        }
+    }
+
+    fn lin_view_n<const N: usize>(&self, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool, meat: bool) -> ViewLin {
+        let fr = UpFrame {
+            u: *u,
+            b: tangent_basis(u),
+        };
+        let inv_f = (-l).exp();
+        let (iu2, il2) = (1.0 / (self.sigma_up * self.sigma_up), 1.0 / (self.sigma_lat * self.sigma_lat));
+        let h = self.huber;
+        let mut out = ViewLin::default();
+        for p in &v.px {
+            let x = p.dx as f64 * inv_f;
+            let y = p.dy as f64 * inv_f;
+            let Some(e) = eval_pixel(self.model, x, y, k, &fr, jac) else {
+                continue;
+            };
+            out.used += 1;
+            let mut score = [0.0f64; 4];
+            if self.use_up && p.c_up > 0.0 {
+                let rx = p.up[0] as f64 - e.up[0];
+                let ry = p.up[1] as f64 - e.up[1];
+                let (rho, psi) = huber((rx * rx + ry * ry) * iu2, h);
+                let c = p.c_up as f64;
+                out.cost += c * rho;
+                if jac {
+                    let a = c * psi * iu2;
+                    add_outer::<N>(&mut out.h, a, &e.j_up[0]);
+                    add_outer::<N>(&mut out.h, a, &e.j_up[1]);
+                    for (i, s) in score.iter_mut().enumerate().take(N) {
+                        *s += a * (e.j_up[0][i] * rx + e.j_up[1][i] * ry);
+                    }
+                }
+            }
+            if self.use_lat && p.c_lat > 0.0 {
+                let r = p.sin_lat as f64 - e.sin_lat;
+                let (rho, psi) = huber(r * r * il2, h);
+                let c = p.c_lat as f64;
+                out.cost += c * rho;
+                if jac {
+                    let a = c * psi * il2;
+                    add_outer::<N>(&mut out.h, a, &e.j_lat);
+                    for (i, s) in score.iter_mut().enumerate().take(N) {
+                        *s += a * e.j_lat[i] * r;
+                    }
+                }
+            }
+            if jac {
+                for (i, s) in score.iter().enumerate().take(N) {
+                    out.g[i] += s;
+                }
+                if meat {
+                    add_outer::<N>(&mut out.meat, 1.0, &score);
+                }
+            }
+        }
+        if let Some((up0, info)) = v.up_prior {
+            // Residual Bᵀ(u0 − u) with unit Jacobian in the tangent chart.
+            let r = fr.b.transpose() * (up0 - u);
+            // Far from the prior (> 90°) the tangent residual shrinks; use the chord instead.
+            let chord = (up0 - u).norm_squared();
+            out.cost += info * chord.max(r.norm_squared());
+            if jac {
+                for i in 0..2 {
+                    out.h[i][i] += info;
+                    out.g[i] += info * r[i];
+                    if meat {
+                        out.meat[i][i] += info;
+                    }
+                }
+            }
+        }
+        for r in 0..N {
+            for c in 0..r {
+                out.h[r][c] = out.h[c][r];
+                out.meat[r][c] = out.meat[c][r];
+            }
+        }
+        out
+    }
+
+    /// Intrinsics prior: (cost, H_cc addition, g_c addition).
+    fn intrinsics_prior(&self, l: f64, k: f64) -> (f64, [[f64; 2]; 2], [f64; 2]) {
+        let mut cost = 0.0;
+        let mut h = [[0.0; 2]; 2];
+        let mut g = [0.0; 2];
+        if let Some((l0, info)) = self.focal_prior {
+            cost += info * (l - l0) * (l - l0);
+            h[0][0] += info;
+            g[0] += info * (l0 - l);
+        }
+        if self.p() == 2
+            && let Some((k0, info)) = self.distortion_prior
+        {
+            cost += info * (k - k0) * (k - k0);
+            h[1][1] += info;
+            g[1] += info * (k0 - k);
+        }
+        (cost, h, g)
+    }
+
+    pub fn cost(&self, views: &[View], s: &State) -> f64 {
+        let data: f64 = views
+            .iter()
+            .zip(&s.ups)
+            .map(|(v, u)| self.lin_view(v, u, s.l, s.k, false, false).cost)
+            .sum();
+        data + self.intrinsics_prior(s.l, s.k).0
+    }
+
+    pub fn build(&self, views: &[View], s: &State, meat: bool) -> (f64, Vec<ViewLin>) {
+        let lins: Vec<ViewLin> = views
+            .iter()
+            .zip(&s.ups)
+            .map(|(v, u)| self.lin_view(v, u, s.l, s.k, true, meat))
+            .collect();
+        let cost = lins.iter().map(|l| l.cost).sum::<f64>() + self.intrinsics_prior(s.l, s.k).0;
+        (cost, lins)
+    }
+
+    /// Damped Schur-complement step. `fixed_intrinsics`: gravity only. `None` if singular.
+    pub fn step(&self, lins: &[ViewLin], s: &State, lam: f64, fixed_intrinsics: bool) -> Option<(Vec<Vector2<f64>>, [f64; 2])> {
+        let p = self.p();
+        let damp = |d: f64| d + (lam * d).max(1e-9);
+        let (_, hp, gp) = self.intrinsics_prior(s.l, s.k);
+        let mut sm = DMatrix::<f64>::zeros(p, p);
+        let mut sv = nalgebra::DVector::<f64>::zeros(p);
+        for a in 0..p {
+            for b in 0..p {
+                sm[(a, b)] = lins.iter().map(|l| l.h[2 + a][2 + b]).sum::<f64>() + hp[a][b];
+            }
+            sv[a] = lins.iter().map(|l| l.g[2 + a]).sum::<f64>() + gp[a];
+        }
+        for a in 0..p {
+            sm[(a, a)] = damp(sm[(a, a)]);
+        }
+        let mut cache = Vec::with_capacity(lins.len());
+        for l in lins {
+            let hgg = Matrix2::new(damp(l.h[0][0]), l.h[0][1], l.h[1][0], damp(l.h[1][1]));
+            let gi = hgg.try_inverse()?;
+            let bg = Vector2::new(l.g[0], l.g[1]);
+            let hgc = DMatrix::from_fn(2, p, |r, c| l.h[r][2 + c]);
+            if !fixed_intrinsics {
+                let gi_d = DMatrix::from_fn(2, 2, |r, c| gi[(r, c)]);
+                let e = &gi_d * &hgc; // 2 x p
+                sm -= hgc.transpose() * &e;
+                let gb = gi * bg;
+                sv -= hgc.transpose() * nalgebra::DVector::from_column_slice(&[gb.x, gb.y]);
+            }
+            cache.push((gi, bg, hgc));
+        }
+        let dc = if fixed_intrinsics {
+            nalgebra::DVector::zeros(p)
+        } else {
+            let chol = sm.cholesky()?;
+            chol.solve(&sv)
+        };
+        let dg = cache
+            .iter()
+            .map(|(gi, bg, hgc)| {
+                let c = hgc * &dc;
+                gi * (bg - Vector2::new(c[0], c[1]))
+            })
+            .collect();
+        let mut out = [0.0; 2];
+        out[..p].copy_from_slice(dc.as_slice());
+        Some((dg, out))
+    }
+
+    pub fn apply(&self, s: &State, dg: &[Vector2<f64>], dc: [f64; 2]) -> State {
+        State {
+            ups: s.ups.iter().zip(dg).map(|(u, d)| sphere_plus(u, d)).collect(),
+            l: (s.l + dc[0]).clamp(self.l_range.0, self.l_range.1),
+            k: if self.p() == 2 {
+                (s.k + dc[1]).clamp(self.k_range.0, self.k_range.1)
+            } else {
+                s.k
+            },
+        }
+    }
+
+    /// Accept/reject Marquardt from `s0`. Returns (state, cost, iterations, termination).
+    pub fn lm(&self, views: &[View], s0: State, max_iterations: usize, fixed_intrinsics: bool) -> (State, f64, usize, Termination) {
+        let mut s = s0;
+        let (mut cost, mut lins) = self.build(views, &s, false);
+        let mut lam = self.lambda0;
+        let mut term = Termination::MaxIterations;
+        let mut it = 0;
+        while it < max_iterations {
+            it += 1;
+            let Some((dg, dc)) = self.step(&lins, &s, lam, fixed_intrinsics) else {
+                lam *= 10.0;
+                if lam > 1e7 {
+                    term = Termination::DampingSaturated;
+                    break;
+                }
+                continue;
+            };
+            let cand = self.apply(&s, &dg, dc);
+            let new = self.cost(views, &cand);
+            if new.is_finite() && new < cost {
+                let rel = (cost - new) / cost.max(1e-300);
+                let step2: f64 = dg.iter().map(|d| d.norm_squared()).sum::<f64>() + dc[0] * dc[0] + dc[1] * dc[1];
+                s = cand;
+                cost = new;
+                lam = (lam / 10.0).max(1e-7);
+                if rel < self.cost_tolerance {
+                    term = Termination::CostConverged;
+                    break;
+                }
+                if step2.sqrt() < self.step_tolerance {
+                    term = Termination::StepConverged;
+                    break;
+                }
+                (cost, lins) = self.build(views, &s, false);
+            } else {
+                lam *= 10.0;
+                if lam > 1e7 {
+                    term = Termination::DampingSaturated;
+                    break;
+                }
+            }
+        }
+        (s, cost, it, term)
+    }
+
+    /// Dense joint information matrix H and sandwich meat M in (δ per view, ℓ, k), undamped,
+    /// with intrinsics priors; view meats are multiplied by the view's inflation.
+    pub fn joint_matrices(&self, views: &[View], s: &State) -> (DMatrix<f64>, DMatrix<f64>, Vec<ViewLin>) {
+        let (_, lins) = self.build(views, s, true);
+        let p = self.p();
+        let n = views.len();
+        let dim = 2 * n + p;
+        let mut h = DMatrix::zeros(dim, dim);
+        let mut m = DMatrix::zeros(dim, dim);
+        for (i, (l, v)) in lins.iter().zip(views).enumerate() {
+            let idx = |a: usize| if a < 2 { 2 * i + a } else { 2 * n + a - 2 };
+            for a in 0..2 + p {
+                for b in 0..2 + p {
+                    h[(idx(a), idx(b))] += l.h[a][b];
+                    m[(idx(a), idx(b))] += l.meat[a][b] * v.inflation;
+                }
+            }
+        }
+        let (_, hp, _) = self.intrinsics_prior(s.l, s.k);
+        for a in 0..p {
+            for b in 0..p {
+                h[(2 * n + a, 2 * n + b)] += hp[a][b];
+                m[(2 * n + a, 2 * n + b)] += hp[a][b];
+            }
+        }
+        (h, m, lins)
+    }
+}

@@ -1,0 +1,1 @@
+//! Streaming / keyframe calibration (spec §7). Not yet written.
