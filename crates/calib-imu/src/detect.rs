@@ -59,6 +59,25 @@ impl Default for DetectionConfig {
     }
 }
 
+impl DetectionConfig {
+    /// Preset for sensors rotated by hand between poses held against a surface or in the hand:
+    /// tolerates tremor (0.35 m/s^2, 1.5 uT per axis within a window) and slow drift within a set.
+    /// Quasi-static sets violate the static model slightly; expect larger residuals.
+    pub fn hand_held() -> Self {
+        Self {
+            window_s: 0.5,
+            accel_still_std_m_s2: 0.35,
+            mag_still_std_t: 1.5e-6,
+            gyro_still_rad_s: 0.15,
+            accel_drift_m_s2: 0.6,
+            mag_drift_t: 3.0e-6,
+            min_set_s: 1.0,
+            trim_s: 0.1,
+            min_samples_per_set: 10,
+        }
+    }
+}
+
 /// Sufficient statistics of one static set, physical units.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SetStats {
@@ -99,16 +118,7 @@ impl SetStats {
     pub fn from_samples(accel: &[TimedVector], mag: &[TimedVector], t_start_s: f64, t_end_s: f64) -> Option<Self> {
         let (accel_n, accel_mean, accel_scatter) = reduce(accel)?;
         let (mag_n, mag_mean, mag_scatter) = reduce(mag)?;
-        Some(Self {
-            t_start_s,
-            t_end_s,
-            accel_n,
-            accel_mean,
-            accel_scatter,
-            mag_n,
-            mag_mean,
-            mag_scatter,
-        })
+        Some(Self { t_start_s, t_end_s, accel_n, accel_mean, accel_scatter, mag_n, mag_mean, mag_scatter })
     }
 }
 
@@ -147,10 +157,9 @@ impl std::fmt::Display for SetRejection {
             SetRejection::TooShort { duration_s, min_s } => {
                 write!(f, "still for only {duration_s:.2} s (< {min_s:.2} s): hold each pose longer")
             }
-            SetRejection::TooFewSamples { accel, mag, min } => write!(
-                f,
-                "only {accel} accelerometer / {mag} magnetometer samples after trimming (< {min})"
-            ),
+            SetRejection::TooFewSamples { accel, mag, min } => {
+                write!(f, "only {accel} accelerometer / {mag} magnetometer samples after trimming (< {min})")
+            }
             SetRejection::Outlier { chi2, threshold } => write!(
                 f,
                 "residual chi2 {chi2:.1} > {threshold:.1}: inconsistent with the other sets \
@@ -179,10 +188,7 @@ struct WindowStats {
 fn axis_std_max(v: &[TimedVector]) -> f64 {
     let n = v.len() as f64;
     let mean = v.iter().fold(Vector3::zeros(), |a, s| a + s.v) / n;
-    let var = v
-        .iter()
-        .fold(Vector3::zeros(), |a, s| a + (s.v - mean).component_mul(&(s.v - mean)))
-        / n;
+    let var = v.iter().fold(Vector3::zeros(), |a, s| a + (s.v - mean).component_mul(&(s.v - mean))) / n;
     var.amax().sqrt()
 }
 
@@ -248,10 +254,7 @@ pub fn detect_sets(
             close(&mut run, &mut out);
             continue;
         }
-        let ws = WindowStats {
-            mean_a: mean_of(wa),
-            mean_m: mean_of(wm),
-        };
+        let ws = WindowStats { mean_a: mean_of(wa), mean_m: mean_of(wm) };
         match &mut run {
             Some((_, end, first_w))
                 if (ws.mean_a - first_w.mean_a).amax() <= cfg.accel_drift_m_s2
@@ -272,21 +275,14 @@ pub fn detect_sets(
 fn finish(accel: &[TimedVector], mag: &[TimedVector], t0: f64, t1: f64, cfg: &DetectionConfig) -> Candidate {
     let duration_s = t1 - t0;
     let outcome = if duration_s + 1e-9 < cfg.min_set_s {
-        Err(SetRejection::TooShort {
-            duration_s,
-            min_s: cfg.min_set_s,
-        })
+        Err(SetRejection::TooShort { duration_s, min_s: cfg.min_set_s })
     } else {
         let (s, e) = (t0 + cfg.trim_s, t1 - cfg.trim_s);
         let (a0, a1) = range(accel, s, e);
         let (m0, m1) = range(mag, s, e);
         let (na, nm) = (a1 - a0, m1 - m0);
         if na < cfg.min_samples_per_set || nm < cfg.min_samples_per_set {
-            Err(SetRejection::TooFewSamples {
-                accel: na,
-                mag: nm,
-                min: cfg.min_samples_per_set,
-            })
+            Err(SetRejection::TooFewSamples { accel: na, mag: nm, min: cfg.min_samples_per_set })
         } else {
             SetStats::from_samples(&accel[a0..a1], &mag[m0..m1], s, e).ok_or(SetRejection::TooFewSamples {
                 accel: na,
@@ -295,11 +291,7 @@ fn finish(accel: &[TimedVector], mag: &[TimedVector], t0: f64, t1: f64, cfg: &De
             })
         }
     };
-    Candidate {
-        t_start_s: t0,
-        t_end_s: t1,
-        outcome,
-    }
+    Candidate { t_start_s: t0, t_end_s: t1, outcome }
 }
 
 #[cfg(test)]

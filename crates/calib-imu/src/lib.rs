@@ -82,24 +82,15 @@ pub struct Observation {
 impl Observation {
     /// Accelerometer sample: time (s), specific force (m/s^2).
     pub fn accel(t_s: f64, v: Vector3<f64>) -> Self {
-        Self {
-            sensor: Sensor::Accel,
-            sample: TimedVector { t_s, v },
-        }
+        Self { sensor: Sensor::Accel, sample: TimedVector { t_s, v } }
     }
     /// Magnetometer sample: time (s), field (T).
     pub fn mag(t_s: f64, v: Vector3<f64>) -> Self {
-        Self {
-            sensor: Sensor::Mag,
-            sample: TimedVector { t_s, v },
-        }
+        Self { sensor: Sensor::Mag, sample: TimedVector { t_s, v } }
     }
     /// Gyroscope sample: time (s), angular rate (rad/s).
     pub fn gyro(t_s: f64, v: Vector3<f64>) -> Self {
-        Self {
-            sensor: Sensor::Gyro,
-            sample: TimedVector { t_s, v },
-        }
+        Self { sensor: Sensor::Gyro, sample: TimedVector { t_s, v } }
     }
 }
 
@@ -262,11 +253,7 @@ impl Default for Config {
 }
 
 fn check(field: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), Error> {
-    if ok && value.is_finite() {
-        Ok(())
-    } else {
-        Err(Error::InvalidConfig { field, value, reason })
-    }
+    if ok && value.is_finite() { Ok(()) } else { Err(Error::InvalidConfig { field, value, reason }) }
 }
 
 impl Config {
@@ -281,23 +268,13 @@ impl Config {
         check("detection.mag_drift_t", d.mag_drift_t, d.mag_drift_t > 0.0, "> 0")?;
         check("detection.min_set_s", d.min_set_s, d.min_set_s >= 0.0, ">= 0")?;
         check("detection.trim_s", d.trim_s, d.trim_s >= 0.0, ">= 0")?;
-        check(
-            "detection.min_samples_per_set",
-            d.min_samples_per_set as f64,
-            d.min_samples_per_set >= 2,
-            ">= 2",
-        )?;
+        check("detection.min_samples_per_set", d.min_samples_per_set as f64, d.min_samples_per_set >= 2, ">= 2")?;
         check("gravity_m_s2", self.gravity_m_s2, self.gravity_m_s2 > 0.0, "> 0")?;
         check("accel_saturation_m_s2", self.accel_saturation_m_s2, self.accel_saturation_m_s2 > 0.0, "> 0")?;
         check("mag_saturation_t", self.mag_saturation_t, self.mag_saturation_t > 0.0, "> 0")?;
         check("gyro_saturation_rad_s", self.gyro_saturation_rad_s, self.gyro_saturation_rad_s > 0.0, "> 0")?;
         check("min_sets", self.min_sets as f64, self.min_sets >= MIN_SETS_HARD, ">= 9")?;
-        check(
-            "ready_min_sets",
-            self.ready_min_sets as f64,
-            self.ready_min_sets >= self.min_sets,
-            ">= min_sets",
-        )?;
+        check("ready_min_sets", self.ready_min_sets as f64, self.ready_min_sets >= self.min_sets, ">= min_sets")?;
         check(
             "min_gravity_spread_deg",
             self.min_gravity_spread_deg,
@@ -316,12 +293,7 @@ impl Config {
             (0.0..=1.0 / 3.0).contains(&self.min_gravity_planarity),
             "in [0, 1/3]",
         )?;
-        check(
-            "coverage_level",
-            self.coverage_level as f64,
-            self.coverage_level <= 3,
-            "<= 3",
-        )?;
+        check("coverage_level", self.coverage_level as f64, self.coverage_level <= 3, "<= 3")?;
         if let Some(d) = self.fixed_dip_rad {
             check("fixed_dip_rad", d, d.abs() < std::f64::consts::FRAC_PI_2, "|dip| < pi/2")?;
         }
@@ -403,10 +375,9 @@ impl Refusal {
 impl std::fmt::Display for Refusal {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Refusal::TooFewSets { found, required } => write!(
-                f,
-                "only {found} static sets (need >= {required}): hold the sensor still in more orientations"
-            ),
+            Refusal::TooFewSets { found, required } => {
+                write!(f, "only {found} static sets (need >= {required}): hold the sensor still in more orientations")
+            }
             Refusal::TiltLimited { spread_deg, required_deg } => write!(
                 f,
                 "all sets within {spread_deg:.0} degrees of one direction (need > {required_deg:.0}): \
@@ -659,20 +630,14 @@ fn spread_deg(dirs: &[Vector3<f64>]) -> f64 {
     }
     centres
         .iter()
-        .map(|c| {
-            dirs.iter()
-                .map(|d| c.dot(d).clamp(-1.0, 1.0).acos())
-                .fold(0.0, f64::max)
-        })
+        .map(|c| dirs.iter().map(|d| c.dot(d).clamp(-1.0, 1.0).acos()).fold(0.0, f64::max))
         .fold(f64::INFINITY, f64::min)
         .to_degrees()
 }
 
 fn geometry(sets: &[SetStats], level: u32) -> Geometry {
-    let grav: Vec<Vector3<f64>> = sets
-        .iter()
-        .filter_map(|s| (s.accel_mean.norm() > 0.0).then(|| s.accel_mean.normalize()))
-        .collect();
+    let grav: Vec<Vector3<f64>> =
+        sets.iter().filter(|s| s.accel_mean.norm() > 0.0).map(|s| s.accel_mean.normalize()).collect();
     let mag_means: Vec<Vector3<f64>> = sets.iter().map(|s| s.mag_mean).collect();
     // rough hard-iron centre: sphere fit when possible, else the mean
     let centre = if mag_means.len() >= 4 {
@@ -694,11 +659,8 @@ fn geometry(sets: &[SetStats], level: u32) -> Geometry {
     for d in &grav {
         second += d * d.transpose();
     }
-    let planarity = if grav.is_empty() {
-        0.0
-    } else {
-        SymmetricEigen::new(second / grav.len() as f64).eigenvalues.min()
-    };
+    let planarity =
+        if grav.is_empty() { 0.0 } else { SymmetricEigen::new(second / grav.len() as f64).eigenvalues.min() };
     let mut gm = CoverageMask::new(level);
     let mut fm = CoverageMask::new(level);
     for d in &grav {
@@ -708,10 +670,7 @@ fn geometry(sets: &[SetStats], level: u32) -> Geometry {
         fm.add(d);
     }
     // a stuck magnetometer gives identical means: zero spread even if the centre is arbitrary
-    let mag_range = mag_means
-        .iter()
-        .map(|v| (v - mag_means[0]).norm())
-        .fold(0.0, f64::max);
+    let mag_range = mag_means.iter().map(|v| (v - mag_means[0]).norm()).fold(0.0, f64::max);
     let field_spread = if mag_range == 0.0 { 0.0 } else { spread_deg(&field) };
     Geometry {
         gravity_spread_deg: spread_deg(&grav),
@@ -726,31 +685,19 @@ fn geometry(sets: &[SetStats], level: u32) -> Geometry {
 fn blocking_refusals(cfg: &Config, n_sets: usize, g: &Geometry) -> Vec<Refusal> {
     let mut r = Vec::new();
     if n_sets < cfg.min_sets {
-        r.push(Refusal::TooFewSets {
-            found: n_sets,
-            required: cfg.min_sets,
-        });
+        r.push(Refusal::TooFewSets { found: n_sets, required: cfg.min_sets });
     }
     if n_sets == 0 {
         return r;
     }
     let accel_free = cfg.trusted_accel.is_none();
     if accel_free && g.gravity_spread_deg < cfg.min_gravity_spread_deg {
-        r.push(Refusal::TiltLimited {
-            spread_deg: g.gravity_spread_deg,
-            required_deg: cfg.min_gravity_spread_deg,
-        });
+        r.push(Refusal::TiltLimited { spread_deg: g.gravity_spread_deg, required_deg: cfg.min_gravity_spread_deg });
     } else if accel_free && g.planarity < cfg.min_gravity_planarity {
-        r.push(Refusal::GravityCoplanar {
-            planarity: g.planarity,
-            required: cfg.min_gravity_planarity,
-        });
+        r.push(Refusal::GravityCoplanar { planarity: g.planarity, required: cfg.min_gravity_planarity });
     }
     if g.field_spread_deg < cfg.min_field_spread_deg {
-        r.push(Refusal::FieldNotMoving {
-            spread_deg: g.field_spread_deg,
-            required_deg: cfg.min_field_spread_deg,
-        });
+        r.push(Refusal::FieldNotMoving { spread_deg: g.field_spread_deg, required_deg: cfg.min_field_spread_deg });
     }
     r
 }
@@ -758,10 +705,7 @@ fn blocking_refusals(cfg: &Config, n_sets: usize, g: &Geometry) -> Vec<Refusal> 
 fn readiness_warnings(cfg: &Config, n_sets: usize, g: &Geometry) -> Vec<Refusal> {
     let mut r = Vec::new();
     if n_sets < cfg.ready_min_sets {
-        r.push(Refusal::FewerSetsThanReady {
-            found: n_sets,
-            wanted: cfg.ready_min_sets,
-        });
+        r.push(Refusal::FewerSetsThanReady { found: n_sets, wanted: cfg.ready_min_sets });
     }
     if g.gravity_cells < cfg.ready_min_gravity_cells {
         r.push(Refusal::LowGravityCoverage {
@@ -820,10 +764,7 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
     if !(p.ka.iter().chain(p.km.iter()).all(|v| v.is_finite()) && p.dip.is_finite()) {
         return None;
     }
-    let (na_tot, nm_tot) = (
-        work.iter().map(|w| w.na).sum::<f64>(),
-        work.iter().map(|w| w.nm).sum::<f64>(),
-    );
+    let (na_tot, nm_tot) = (work.iter().map(|w| w.na).sum::<f64>(), work.iter().map(|w| w.nm).sum::<f64>());
     let ll_offset = -3.0 * na_tot * s_a.ln() - 3.0 * nm_tot * s_m.ln();
     let estimate = Estimate {
         accel_gain: p.ka * s_a,
@@ -908,14 +849,7 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
         }
         None => (None, None),
     };
-    Some(PhysFit {
-        estimate,
-        std,
-        covariance,
-        residuals,
-        fit,
-        ll_offset,
-    })
+    Some(PhysFit { estimate, std, covariance, residuals, fit, ll_offset })
 }
 
 impl Calibrator {
@@ -969,10 +903,7 @@ impl Calibrator {
                     SampleRejection::OutOfOrder => c.out_of_order += 1,
                     SampleRejection::Duplicate => c.duplicate += 1,
                 }
-                Err(Rejected {
-                    sensor: obs.sensor,
-                    reason,
-                })
+                Err(Rejected { sensor: obs.sensor, reason })
             }
             None => {
                 stream.push(s);
@@ -998,11 +929,7 @@ impl Calibrator {
             .chain(set.mag_scatter.iter())
             .all(|v| v.is_finite());
         if set.accel_n < min || set.mag_n < min || !finite {
-            return Err(SetRejection::TooFewSamples {
-                accel: set.accel_n,
-                mag: set.mag_n,
-                min,
-            });
+            return Err(SetRejection::TooFewSamples { accel: set.accel_n, mag: set.mag_n, min });
         }
         self.pushed_sets.push(set);
         Ok(())
@@ -1054,11 +981,8 @@ impl Calibrator {
             })
             .collect();
         // (record index, set)
-        let mut used: Vec<(usize, SetStats)> = cands
-            .iter()
-            .enumerate()
-            .filter_map(|(i, c)| c.outcome.as_ref().ok().map(|s| (i, s.clone())))
-            .collect();
+        let mut used: Vec<(usize, SetStats)> =
+            cands.iter().enumerate().filter_map(|(i, c)| c.outcome.as_ref().ok().map(|s| (i, s.clone()))).collect();
         let mut report = Report {
             estimate: None,
             std: None,
@@ -1100,11 +1024,7 @@ impl Calibrator {
             let chi: Vec<f64> = pf.residuals.iter().map(|r| r.chi2).collect();
             let inflation = (stats::median(&chi).unwrap_or(0.0) / stats::chi2_quantile(0.5, 3.0)).max(1.0);
             let threshold = stats::chi2_quantile(1.0 - self.cfg.outlier_probability, 3.0) * inflation;
-            let worst = chi
-                .iter()
-                .enumerate()
-                .max_by(|a, b| a.1.total_cmp(b.1))
-                .map(|(i, c)| (i, *c));
+            let worst = chi.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, c)| (i, *c));
             match worst {
                 Some((i, c)) if c > threshold && outliers < self.cfg.max_outliers && used.len() > self.cfg.min_sets => {
                     let (rec, _) = used.remove(i);
@@ -1129,11 +1049,8 @@ impl Calibrator {
         report.loglik_per_block = pf.fit.loglik_blocks.iter().map(|l| l + pf.ll_offset).collect();
         report.loglik_per_sweep = pf.fit.loglik_sweeps.iter().map(|l| l + pf.ll_offset).collect();
         report.sweeps = pf.fit.sweeps;
-        report.termination = Some(if pf.fit.sweeps_converged {
-            Termination::Converged
-        } else {
-            Termination::MaxSweeps
-        });
+        report.termination =
+            Some(if pf.fit.sweeps_converged { Termination::Converged } else { Termination::MaxSweeps });
         report.lm_termination = pf.fit.lm_termination;
         report.sets_used = m;
         report.set_residuals = pf.residuals;

@@ -5,9 +5,7 @@
 //! physical unit (tesla readings are ~5e-5). [`crate::Calibrator`] converts back.
 use calib_core::lm::{self, LeastSquaresProblem, LmConfig};
 use calib_core::so3;
-use nalgebra::{
-    DMatrix, DVector, Matrix3, Matrix4, Rotation3, SMatrix, SVector, SymmetricEigen, Vector3, Vector4,
-};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Rotation3, SMatrix, SVector, SymmetricEigen, Vector3, Vector4};
 
 /// Reference gravity direction in the Earth frame (gauge, spec C.2).
 pub(crate) const G_EARTH: Vector3<f64> = Vector3::new(0.0, 0.0, 1.0);
@@ -123,13 +121,7 @@ impl Layout {
             None
         };
         let rot = o;
-        Self {
-            accel,
-            mag,
-            dip,
-            rot,
-            n: rot + 3 * m,
-        }
+        Self { accel, mag, dip, rot, n: rot + 3 * m }
     }
     /// Number of global (non-orientation) parameters.
     pub fn globals(&self) -> usize {
@@ -148,11 +140,7 @@ fn null_vector(rows: &[DVector<f64>]) -> Option<DVector<f64>> {
         dtd += r * r.transpose();
     }
     let e = SymmetricEigen::new(dtd);
-    let (imin, _) = e
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let (imin, _) = e.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
     Some(e.eigenvectors.column(imin).into_owned())
 }
 
@@ -222,7 +210,7 @@ pub(crate) fn ellipsoid_fit(y: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3
         }
         let b = -0.5 * a.cholesky()?.solve(&beta);
         let scale = (b.transpose() * a * b)[0] - c;
-        if !(scale > 0.0) {
+        if scale.is_nan() || scale <= 0.0 {
             return None;
         }
         let a = a / scale;
@@ -255,10 +243,7 @@ fn project_so3(q: &Matrix3<f64>) -> Option<(Matrix3<f64>, f64)> {
     let svd = q.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
     let d = (u.determinant() * vt.determinant()).signum();
-    Some((
-        u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt,
-        svd.singular_values.mean(),
-    ))
+    Some((u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt, svd.singular_values.mean()))
 }
 
 // ----------------------------------------------------------------------------- initialisation
@@ -305,22 +290,11 @@ pub(crate) fn initialise(sets: &[WorkSet], opts: &Options) -> Option<(Params, Ma
     };
     let m = field_dir(dip);
     let km = km0 * q.transpose();
-    let rs = ua
-        .iter()
-        .zip(&um)
-        .map(|(a, b)| wahba(&[*a, q * b], &[G_EARTH, m], &[1.0, 1.0]))
-        .collect();
+    let rs = ua.iter().zip(&um).map(|(a, b)| wahba(&[*a, q * b], &[G_EARTH, m], &[1.0, 1.0])).collect();
     let n = sets.len() as f64;
     let cov_a = sets.iter().fold(Matrix3::zeros(), |acc, s| acc + s.sa) / n;
     let cov_m = sets.iter().fold(Matrix3::zeros(), |acc, s| acc + s.sm) / n;
-    let p = Params {
-        ka,
-        ba,
-        km,
-        bm,
-        dip,
-        rs,
-    };
+    let p = Params { ka, ba, km, bm, dip, rs };
     Some((p, cov_a, cov_m))
 }
 
@@ -350,7 +324,14 @@ pub(crate) fn loglik(sets: &[WorkSet], p: &Params, cov_a: &Matrix3<f64>, cov_m: 
     l
 }
 
-fn set_cost(s: &WorkSet, p: &Params, r: &Rotation3<f64>, wa: &Matrix3<f64>, wm: &Matrix3<f64>, m: &Vector3<f64>) -> f64 {
+fn set_cost(
+    s: &WorkSet,
+    p: &Params,
+    r: &Rotation3<f64>,
+    wa: &Matrix3<f64>,
+    wm: &Matrix3<f64>,
+    m: &Vector3<f64>,
+) -> f64 {
     let ra = s.ya - (p.ka * (r * G_EARTH) + p.ba);
     let rm = s.ym - (p.km * (r * m) + p.bm);
     s.na * (ra.transpose() * wa * ra)[0] + s.nm * (rm.transpose() * wm * rm)[0]
@@ -462,7 +443,7 @@ fn block_dip(sets: &[WorkSet], p: &mut Params, wm: &Matrix3<f64>) {
             num += s.nm * (j.transpose() * wm * res)[0];
             den += s.nm * (j.transpose() * wm * j)[0];
         }
-        if !(den > 0.0) {
+        if den.is_nan() || den <= 0.0 {
             return;
         }
         let mut step = num / den;
@@ -520,12 +501,7 @@ impl<'a> Joint<'a> {
     pub fn new(sets: &'a [WorkSet], cov_a: &Matrix3<f64>, cov_m: &Matrix3<f64>, layout: Layout) -> Option<Self> {
         let la_inv = cov_a.cholesky()?.l().try_inverse()?;
         let lm_inv = cov_m.cholesky()?.l().try_inverse()?;
-        Some(Self {
-            sets,
-            la_inv,
-            lm_inv,
-            layout,
-        })
+        Some(Self { sets, la_inv, lm_inv, layout })
     }
 }
 
@@ -575,8 +551,7 @@ impl LeastSquaresProblem for Joint<'_> {
             }
             // d(K R Exp(w) v)/dw = -K R [v]x
             let c = ly.rot + 3 * i;
-            j.fixed_view_mut::<3, 3>(ra, c)
-                .copy_from(&(-wa * p.ka * r.matrix() * so3::hat(&G_EARTH)));
+            j.fixed_view_mut::<3, 3>(ra, c).copy_from(&(-wa * p.ka * r.matrix() * so3::hat(&G_EARTH)));
             j.fixed_view_mut::<3, 3>(rm, c).copy_from(&(-wm * p.km * r.matrix() * so3::hat(&m)));
         }
         Some(j)
@@ -615,7 +590,13 @@ impl LeastSquaresProblem for Joint<'_> {
 
 /// Block-coordinate ML refinement (spec C.5) followed by a joint LM at fixed noise and a final
 /// noise update; then the parameter covariance `(J^T J)^-1` of the whitened residuals.
-pub(crate) fn refine(sets: &[WorkSet], init: Params, cov_a0: Matrix3<f64>, cov_m0: Matrix3<f64>, opts: &Options) -> Fit {
+pub(crate) fn refine(
+    sets: &[WorkSet],
+    init: Params,
+    cov_a0: Matrix3<f64>,
+    cov_m0: Matrix3<f64>,
+    opts: &Options,
+) -> Fit {
     let mut p = init;
     let (mut cov_a, mut cov_m) = (project_noise(cov_a0, opts.noise_model), project_noise(cov_m0, opts.noise_model));
     // guard against an initial covariance that is singular (e.g. quantised readings): the
@@ -662,26 +643,24 @@ pub(crate) fn refine(sets: &[WorkSet], init: Params, cov_a0: Matrix3<f64>, cov_m
     }
     let layout = Layout::new(opts, sets.len());
     let mut lm_termination = None;
-    if opts.joint_lm && opts.refine {
-        if let Some(problem) = Joint::new(sets, &cov_a, &cov_m, layout) {
-            let cfg = LmConfig {
-                max_iterations: 30,
-                ..LmConfig::default()
-            };
-            if let Ok(rep) = lm::solve(&problem, p.clone(), &cfg) {
-                lm_termination = Some(rep.termination);
-                let cand = rep.params;
-                if loglik(sets, &cand, &cov_a, &cov_m) >= loglik(sets, &p, &cov_a, &cov_m) {
-                    p = cand;
-                }
-                blocks.push(loglik(sets, &p, &cov_a, &cov_m));
-                let (a, m) = noise_ml(sets, &p, opts.noise_model);
-                cov_a = a;
-                cov_m = m;
-                let ll = loglik(sets, &p, &cov_a, &cov_m);
-                blocks.push(ll);
-                sweeps_ll.push(ll);
+    if opts.joint_lm
+        && opts.refine
+        && let Some(problem) = Joint::new(sets, &cov_a, &cov_m, layout)
+    {
+        let cfg = LmConfig { max_iterations: 30, ..LmConfig::default() };
+        if let Ok(rep) = lm::solve(&problem, p.clone(), &cfg) {
+            lm_termination = Some(rep.termination);
+            let cand = rep.params;
+            if loglik(sets, &cand, &cov_a, &cov_m) >= loglik(sets, &p, &cov_a, &cov_m) {
+                p = cand;
             }
+            blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+            let (a, m) = noise_ml(sets, &p, opts.noise_model);
+            cov_a = a;
+            cov_m = m;
+            let ll = loglik(sets, &p, &cov_a, &cov_m);
+            blocks.push(ll);
+            sweeps_ll.push(ll);
         }
     }
     let param_cov = Joint::new(sets, &cov_a, &cov_m, layout).and_then(|pr| {
@@ -720,22 +699,13 @@ mod tests {
                 let stat = |v: &[Vector3<f64>], s: f64| {
                     let n = v.len() as f64;
                     let mean = v.iter().sum::<Vector3<f64>>() / n / s;
-                    let sc = v
-                        .iter()
-                        .fold(Matrix3::zeros(), |acc, x| acc + (x / s - mean) * (x / s - mean).transpose())
-                        / n;
+                    let sc =
+                        v.iter().fold(Matrix3::zeros(), |acc, x| acc + (x / s - mean) * (x / s - mean).transpose()) / n;
                     (n, mean, sc)
                 };
                 let (na, ya, sa_) = stat(a, sa);
                 let (nm, ym, sm_) = stat(m, sm);
-                WorkSet {
-                    na,
-                    ya,
-                    sa: sa_,
-                    nm,
-                    ym,
-                    sm: sm_,
-                }
+                WorkSet { na, ya, sa: sa_, nm, ym, sm: sm_ }
             })
             .collect();
         (sets, data.truth, sa, sm)
@@ -781,7 +751,8 @@ mod tests {
         let (kf, bf) = ellipsoid_fit(&pts).unwrap();
         assert!((kf - k).norm() < 1e-8 && (bf - b).norm() < 1e-8, "{kf} {bf}");
         // fewer than 10 points: sphere fallback still finds the centre of a sphere
-        let sph: Vec<Vector3<f64>> = pts.iter().take(8).map(|p| (k.try_inverse().unwrap() * (p - b)) * 2.0 + b).collect();
+        let sph: Vec<Vector3<f64>> =
+            pts.iter().take(8).map(|p| (k.try_inverse().unwrap() * (p - b)) * 2.0 + b).collect();
         let (ks, bs) = ellipsoid_fit(&sph).unwrap();
         assert!((bs - b).norm() < 1e-9 && (ks[(0, 0)] - 2.0).abs() < 1e-9);
     }
@@ -805,11 +776,7 @@ mod tests {
         assert!((fit.params.dip - truth.dip_rad).abs() < 0.01);
         let _ = (sa, sm);
         // the trusted-accelerometer / fixed-dip variants drop their columns
-        let o2 = Options {
-            fixed_dip: Some(0.5),
-            trusted_accel: Some((ka, fit.params.ba)),
-            ..opts()
-        };
+        let o2 = Options { fixed_dip: Some(0.5), trusted_accel: Some((ka, fit.params.ba)), ..opts() };
         let l2 = Layout::new(&o2, sets.len());
         assert_eq!(l2.globals(), 12);
         let pr2 = Joint::new(&sets, &ca, &cm, l2).unwrap();

@@ -10,10 +10,7 @@ fn bad_samples_are_counted_and_rejected() {
     let mut sc = ImuScenario::benign(12, 250);
     sc.mag_rate_hz = 75.0;
     let rec = generate_recording(&sc, 11);
-    let cfg = Config {
-        accel_saturation_m_s2: 2.0 * 9.80665,
-        ..Config::default()
-    };
+    let cfg = Config { accel_saturation_m_s2: 2.0 * 9.80665, ..Config::default() };
     let mut c = Calibrator::new(cfg).unwrap();
     common::feed(&mut c, &rec);
     let good = c.progress().samples;

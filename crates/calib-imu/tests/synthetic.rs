@@ -37,7 +37,11 @@ fn benign_m24_n100_meets_spec_targets() {
         assert_eq!(rep.sets_used, 24);
         // in-sample consistency: whitened RMS ~ sqrt((3M - 22) / 6M) = 0.34
         assert!((rep.whitened_rms / rep.expected_whitened_rms - 1.0).abs() < 0.4, "{}", rep.whitened_rms);
-        eprintln!("seed {seed}: acc {a:.3} mag {m:.3} sigma, dip err {:.4} deg, trace ratios {ra:.3} {rm:.3}, sweeps {}", dip[dip.len() - 1], rep.sweeps);
+        eprintln!(
+            "seed {seed}: acc {a:.3} mag {m:.3} sigma, dip err {:.4} deg, trace ratios {ra:.3} {rm:.3}, sweeps {}",
+            dip[dip.len() - 1],
+            rep.sweeps
+        );
     }
     let (a, m, d) = (median(&mut acc), median(&mut mag), median(&mut dip));
     assert!(a <= 0.1 && m <= 0.1, "median acc {a} mag {m}");
@@ -176,10 +180,7 @@ fn fixed_dip_and_trusted_accel_variants() {
     let t = &data.truth;
     let cfg = Config {
         fixed_dip_rad: Some(t.dip_rad),
-        trusted_accel: Some(TrustedAccel {
-            gain: t.accel_gain,
-            bias: t.accel_bias,
-        }),
+        trusted_accel: Some(TrustedAccel { gain: t.accel_gain, bias: t.accel_bias }),
         ..Config::default()
     };
     let rep = solve_sets(&data, cfg);

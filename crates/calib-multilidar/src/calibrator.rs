@@ -5,6 +5,7 @@ use crate::direct::{DirectConfig, ResidualStats, register_direct};
 use crate::extract::{ExtractConfig, ExtractFailure, WorldBox, auto_target_box, extract_target};
 use crate::mathx::{rot_rpy, wrap_angle};
 use crate::observation::*;
+use crate::refine::{SensorView, refine_relative};
 use crate::registration::{RegistrationConfig, register};
 use crate::solve::{AXIS_NAMES, SolveConfig, ViewInput, obb_corners, solve_two_stage};
 use crate::ukf::{self, InitialState, Measurement, State, StateCov, UkfConfig};
@@ -55,6 +56,9 @@ pub struct Config {
     /// priors (`prior_rotation_std_rad` times the vehicle-target distance plus
     /// `prior_translation_std_m`) when that is larger.
     pub registration_rounds: Vec<RegistrationConfig>,
+    /// Iterations of the sensor-level point-to-plane refinement of the sensor-to-sensor errors,
+    /// run before the last round (0: off; the last round then solves everything).
+    pub relative_refine_iterations: usize,
     /// Two-stage solve.
     pub solve: SolveConfig,
     /// Static overlapping mode.
@@ -106,6 +110,7 @@ impl Default for Config {
             },
             extract: ExtractConfig::default(),
             registration_rounds: default_rounds(),
+            relative_refine_iterations: 10,
             solve: SolveConfig::default(),
             direct: DirectConfig::default(),
             ukf: UkfConfig::default(),
@@ -124,7 +129,8 @@ impl Default for Config {
     }
 }
 
-/// Coarse to fine: translation-only EM, full EM, then point-to-plane refinement twice.
+/// Coarse to fine: translation-only EM, full EM with a short refinement, the point-to-plane
+/// refinement, and again (the last preceded by the sensor-level refinement).
 fn default_rounds() -> Vec<RegistrationConfig> {
     let base = RegistrationConfig::default();
     vec![
@@ -132,12 +138,14 @@ fn default_rounds() -> Vec<RegistrationConfig> {
             translation_only: true,
             iterations_isotropic: 30,
             iterations_refine: 0,
+            max_points_per_view: 150,
             ..base.clone()
         },
         RegistrationConfig {
             sigma0_m: 0.15,
-            iterations_isotropic: 20,
+            iterations_isotropic: 15,
             iterations_refine: 5,
+            max_points_per_view: 400,
             ..base.clone()
         },
         RegistrationConfig {
@@ -940,9 +948,36 @@ impl Calibrator {
         let min_views = 2;
         let mut last = None;
         for (round, rc) in self.cfg.registration_rounds.iter().enumerate() {
+            let t_dbg = std::time::Instant::now();
             let mut reg_cfg = rc.clone();
             if round == 0 {
                 reg_cfg.sigma0_m = reg_cfg.sigma0_m.max(expected_m.min(MAX_COARSE_SIGMA_M));
+            }
+            let is_last = round + 1 == self.cfg.registration_rounds.len();
+            let refine_now = is_last && round > 0 && self.cfg.relative_refine_iterations > 0;
+            if refine_now {
+                let mut sv = Vec::new();
+                let mut seen = vec![0usize; n];
+                for p in &posed {
+                    let corr = current[p.sensor] * self.cfg.initial_vehicle_from_lidar[p.sensor].inverse();
+                    let tf = p.pose * corr * p.pose.inverse();
+                    let world: Vec<Vector3<f64>> =
+                        p.world.iter().map(|q| tf.transform_point(&(*q).into()).coords).collect();
+                    if let Ok(pts) = extract_target(&world, &bx, &self.cfg.extract, &mut rng) {
+                        seen[p.sensor] += 1;
+                        let stride = pts.len().div_ceil(self.cfg.max_points_per_sweep).max(1);
+                        sv.push(SensorView {
+                            sensor: p.sensor,
+                            world_from_vehicle: p.pose,
+                            world_pts: pts.iter().step_by(stride).copied().collect(),
+                        });
+                    }
+                }
+                let reference = seen.iter().position(|&c| c >= min_views).unwrap_or(0);
+                let corr = refine_relative(&sv, n, reference, &reg_cfg, self.cfg.relative_refine_iterations);
+                for (c, k) in current.iter_mut().zip(&corr) {
+                    *c = k * *c;
+                }
             }
             let mut u = usage.clone();
             let mut per_sensor: Vec<Vec<(Isometry3<f64>, Vec<Vector3<f64>>)>> = vec![Vec::new(); n];
@@ -998,8 +1033,14 @@ impl Calibrator {
             }
             let corners = obb_corners(&reg.centres);
             let prior_std = (self.cfg.prior_translation_std_m, self.cfg.prior_rotation_std_rad);
-            let out = solve_two_stage(&inputs, &current, &corners, prior_std, &self.cfg.solve)?;
-            eprintln!("DEBUG round {round} sigma0 {} pair rms {:.4} -> {:.4}, reg median {med:.4}", reg_cfg.sigma0_m, out.rms_initial_m, out.rms_final_m);
+            let mut solve_cfg = self.cfg.solve.clone();
+            if refine_now {
+                // The relative errors come from the sensor-level refinement; this solve only
+                // adds the common (sensor-to-vehicle) error.
+                solve_cfg.solve_relative = false;
+            }
+            let out = solve_two_stage(&inputs, &current, &corners, prior_std, &solve_cfg)?;
+            eprintln!("DEBUG round {round} {:.2}s pts {} sigma0 {} pair rms {:.4} -> {:.4}, reg median {med:.4}", t_dbg.elapsed().as_secs_f64(), views.iter().map(Vec::len).sum::<usize>(), reg_cfg.sigma0_m, out.rms_initial_m, out.rms_final_m);
             current = out.vehicle_from_lidar.clone();
             last = Some((out, u, med, per_sensor.iter().map(Vec::len).collect::<Vec<_>>()));
         }

@@ -41,6 +41,7 @@ mod error;
 pub mod extract;
 mod mathx;
 mod observation;
+mod refine;
 pub mod registration;
 pub mod solve;
 pub mod ukf;

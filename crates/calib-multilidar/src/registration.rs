@@ -29,7 +29,7 @@ pub const MIN_POINTS_PER_VIEW: usize = 10;
 /// Responsibilities below this are skipped in the accumulators.
 const MIN_RESPONSIBILITY: f64 = 1e-8;
 /// Point-to-plane pairs farther than this many plane sigmas (or Huber widths) are ignored.
-const PLANE_GATE_SIGMAS: f64 = 3.0;
+pub(crate) const PLANE_GATE_SIGMAS: f64 = 3.0;
 /// Fewest points for a surfel's plane fit.
 const MIN_SURFEL_POINTS: usize = 6;
 /// Share of a surfel's neighbourhood that must lie on its plane.
@@ -64,6 +64,8 @@ pub struct RegistrationConfig {
     /// The isotropic EM moves views by translation only (a coarse stage: at a distant target an
     /// extrinsic rotation error shows mostly as a shift of the view).
     pub translation_only: bool,
+    /// Most points per view used by this registration (evenly strided); coarse rounds need few.
+    pub max_points_per_view: usize,
 }
 
 impl Default for RegistrationConfig {
@@ -80,6 +82,7 @@ impl Default for RegistrationConfig {
             huber_m: 0.05,
             update_priors: true,
             translation_only: false,
+            max_points_per_view: usize::MAX,
         }
     }
 }
@@ -224,16 +227,16 @@ fn procrustes(acc: &[Acc], mix: &Mixture) -> Option<Isometry3<f64>> {
 
 /// A planar surface element of the refinement model.
 #[derive(Debug, Clone, Copy)]
-struct Surfel {
-    x: Vector3<f64>,
-    n: Vector3<f64>,
-    sigma_n: f64,
+pub(crate) struct Surfel {
+    pub(crate) x: Vector3<f64>,
+    pub(crate) n: Vector3<f64>,
+    pub(crate) sigma_n: f64,
 }
 
 /// Surface model from the aligned union: voxel centroids at `spacing`, each with a robust
 /// plane fit of the points within `spacing` (fit, drop points off the plane, refit). Voxels
 /// that are not planar (edges, corners) are left out.
-fn build_surfels(union: &[Vector3<f64>], spacing: f64, cfg: &RegistrationConfig) -> Vec<Surfel> {
+pub(crate) fn build_surfels(union: &[Vector3<f64>], spacing: f64, cfg: &RegistrationConfig) -> Vec<Surfel> {
     let centres = voxel_downsample(union, spacing);
     let grid = Grid::new(union, spacing);
     let r2 = spacing * spacing;
@@ -359,6 +362,17 @@ pub fn register(
             });
         }
     }
+    let thinned: Vec<Vec<Vector3<f64>>>;
+    let views: &[Vec<Vector3<f64>>] = if views.iter().any(|v| v.len() > cfg.max_points_per_view) {
+        let cap = cfg.max_points_per_view.max(MIN_POINTS_PER_VIEW);
+        thinned = views
+            .iter()
+            .map(|v| v.iter().step_by(v.len().div_ceil(cap).max(1)).copied().collect())
+            .collect();
+        &thinned
+    } else {
+        views
+    };
     let m = views.len();
     let mut tr: Vec<Isometry3<f64>> = match start {
         Some(s) if s.len() == m => s.to_vec(),
@@ -377,7 +391,8 @@ pub fn register(
         .flat_map(|(v, t)| transform_pts(t, v))
         .collect();
     let centroid = all.iter().sum::<Vector3<f64>>() / all.len().max(1) as f64;
-    let mut spacing = cfg.centre_spacing_m;
+    // A broad initial mixture does not need fine centres (and would cost K x N exponentials).
+    let mut spacing = cfg.centre_spacing_m.max(cfg.sigma0_m / 2.0);
     let mut x = voxel_downsample(&all, spacing);
     while x.len() > cfg.max_centres.max(1) {
         spacing *= 1.2;
@@ -402,7 +417,9 @@ pub fn register(
     let mut resp_buf = Vec::new();
     for _ in 0..cfg.iterations_isotropic {
         mix.refresh(cfg);
-        let cutoff = 3.0 * cfg.sigma0_m;
+        // Beyond 3 of the largest current sigmas a component's weight is below 1 %.
+        let smax = mix.prec.iter().map(|q| 1.0 / q[(0, 0)].sqrt()).fold(cfg.sigma_floor_m, f64::max);
+        let cutoff = 3.0 * smax.min(cfg.sigma0_m);
         let grid = Grid::new(&mix.x, cutoff);
         let mut glob = vec![Acc::zero(); k];
         for (j, v) in views.iter().enumerate() {

@@ -57,6 +57,9 @@ pub struct SolveConfig {
     /// A direction whose predicted standard deviation (m at the target) exceeds this is
     /// unobservable and held at its prior.
     pub max_observable_std_m: f64,
+    /// Run stage 1 (relative errors and the common error together). Off: the relative errors
+    /// are held at zero correction and only stage 2 runs.
+    pub solve_relative: bool,
 }
 
 impl Default for SolveConfig {
@@ -68,6 +71,7 @@ impl Default for SolveConfig {
             max_iterations: 60,
             registration_noise_m: 0.01,
             max_observable_std_m: 0.05,
+            solve_relative: true,
         }
     }
 }
@@ -496,7 +500,15 @@ pub fn solve_two_stage(
             relative_observable[s] = [true; 6];
         }
     }
-    let st1 = lm_stage(&pb, &x0, &basis, &all, cfg);
+    let st1 = if cfg.solve_relative {
+        lm_stage(&pb, &x0, &basis, &all, cfg)
+    } else {
+        StageResult {
+            x: x0.clone(),
+            iterations: 0,
+            converged: true,
+        }
+    };
     // Stage 2: the common error alone, relative errors held.
     let free_d: Vec<usize> = (0..6).collect();
     let y1 = pb.y(&st1.x);

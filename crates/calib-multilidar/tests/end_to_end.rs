@@ -5,6 +5,15 @@ use calib_multilidar::{Calibrator, Config, Report, TargetRegion};
 use calib_synth::multilidar::{Scenario, generate};
 
 fn run(sc: &Scenario, seed: u64) -> (Report, calib_synth::multilidar::Data) {
+    run_with(sc, seed, |o| vec![o])
+}
+
+/// Runs the calibrator; `edit` may drop, change or add observations (bad-input tests).
+fn run_with(
+    sc: &Scenario,
+    seed: u64,
+    mut edit: impl FnMut(calib_multilidar::Observation) -> Vec<calib_multilidar::Observation>,
+) -> (Report, calib_synth::multilidar::Data) {
     let data = generate(sc, seed);
     let cfg = Config {
         initial_vehicle_from_lidar: data.initial_vehicle_from_lidar.clone(),
@@ -12,12 +21,10 @@ fn run(sc: &Scenario, seed: u64) -> (Report, calib_synth::multilidar::Data) {
         ..Config::default()
     };
     let mut cal = Calibrator::new(cfg).unwrap();
-    for o in common::observations(sc, &data) {
-        // The simulator casts rays only near the target, so sweeps without it are empty.
-        match cal.push(o) {
-            Ok(_) | Err(calib_multilidar::Rejected::EmptySweep { .. }) => {}
-            Err(e) => panic!("{e}"),
-        }
+    for o in common::observations(sc, &data).into_iter().flat_map(&mut edit) {
+        // The simulator casts rays only near the target, so sweeps without it are empty; the
+        // bad-input test checks the other refusals through the counts.
+        let _ = cal.push(o);
     }
     let p = cal.progress();
     println!("progress: heading {:.0} deg ready {} {:?}", p.heading_change_rad.to_degrees(), p.ready, p.reasons);
@@ -42,7 +49,9 @@ fn run(sc: &Scenario, seed: u64) -> (Report, calib_synth::multilidar::Data) {
         );
         if s > 0 {
             let (rr, tt) = common::s2s_err(est, &data.true_vehicle_from_lidar, s);
-            println!("   S2S 0-{s}: {rr:.3} deg {tt:.2} cm");
+            let rel_e = est[0].inverse() * est[s];
+            let rel_t = data.true_vehicle_from_lidar[0].inverse() * data.true_vehicle_from_lidar[s];
+            println!("   S2S 0-{s}: {rr:.3} deg {tt:.2} cm  dt(sensor-0 frame) {:.3?}", (rel_e.translation.vector - rel_t.translation.vector).map(|v| v * 100.0));
         }
     }
     (rep, data)
@@ -70,4 +79,102 @@ fn u_turn_two_sensors() {
     let sc = Scenario::u_turn(false);
     let (rep, data) = run(&sc, 11);
     check_uturn(&rep, &data);
+}
+
+/// The same with three sensors (front, rear, left), none overlapping another.
+#[test]
+fn u_turn_three_sensors() {
+    let sc = Scenario::u_turn(true);
+    let (rep, data) = run(&sc, 12);
+    check_uturn(&rep, &data);
+}
+
+/// Straight drive: roll about the travel direction and every sensor-to-vehicle translation are
+/// undetermined; they are reported and held at the initial value instead of estimated.
+#[test]
+fn straight_drive_reports_unobservable_directions() {
+    let sc = Scenario::straight(false);
+    let (rep, data) = run(&sc, 13);
+    let obs = &rep.estimate.observability;
+    assert_eq!(obs.sensor_to_vehicle, [false, false, false, false, true, true], "{:?}", obs.held_at_prior);
+    for axis in ["x", "y", "z", "roll"] {
+        assert!(
+            obs.held_at_prior.iter().any(|h| h.contains(&format!("sensor-to-vehicle {axis}:"))),
+            "{axis} not reported: {:?}",
+            obs.held_at_prior
+        );
+    }
+    // Held, not estimated: the common correction of the reference sensor has no roll and no
+    // translation, and its reported std is the prior's.
+    let r = rep.estimate.reference;
+    let d = data.initial_vehicle_from_lidar[r] * rep.estimate.vehicle_from_lidar[r].inverse();
+    let w = d.rotation.scaled_axis();
+    assert!(w.x.abs().to_degrees() < 0.01, "roll correction {} deg", w.x.to_degrees());
+    assert!(d.translation.vector.norm() < 1e-3, "translation correction {}", d.translation.vector);
+    let std = rep.estimate.std(r);
+    assert!((std[0] - 0.2).abs() < 1e-12 && (std[3] - 3f64.to_radians()).abs() < 1e-12, "{std:?}");
+    assert!(rep.warnings.iter().any(|w| w.contains("drive a curve")), "{:?}", rep.warnings);
+    // Sensor-to-sensor stays determined on a straight drive (spec B.6).
+    let (rr, _) = common::s2s_err(&rep.estimate.vehicle_from_lidar, &data.true_vehicle_from_lidar, 1);
+    assert!(rr < 0.3, "S2S rotation {rr} deg on the straight drive");
+}
+
+/// Bad input is counted and reported, and the result survives it: a sensor that never sees the
+/// target, a pose source that jumps and stops, NaN points, empty sweeps, out-of-order stamps.
+#[test]
+fn bad_input_is_counted_and_reported() {
+    use calib_multilidar::Observation;
+    let sc = Scenario::u_turn(true);
+    let mut nan_sweeps = 0usize;
+    let mut jumps = 0usize;
+    let mut last_sweep: Option<Observation> = None;
+    let (rep, data) = run_with(&sc, 14, |o| match o {
+        // Sensor 2 never sees the target.
+        Observation::Sweep(s) if s.sensor == 2 => vec![Observation::Sweep(calib_multilidar::Sweep {
+            points: vec![nalgebra::Vector3::new(1.0, 0.0, 0.0); 20],
+            ..s
+        })],
+        Observation::Sweep(mut s) if s.sensor == 0 => {
+            let mut out = Vec::new();
+            if !s.points.is_empty() && nan_sweeps < 5 {
+                nan_sweeps += 1;
+                s.points.push(nalgebra::Vector3::new(f64::NAN, 0.0, 1.0));
+            }
+            // Replay the previous sweep after this one: out of order.
+            if let Some(prev) = last_sweep.take() {
+                out.push(Observation::Sweep(s.clone()));
+                out.push(prev);
+            } else {
+                out.push(Observation::Sweep(s.clone()));
+            }
+            if s.time_s > 10.0 && s.time_s < 11.0 {
+                last_sweep = Some(Observation::Sweep(s));
+            }
+            out
+        }
+        // The pose source jumps by 5 m three times and stops for 3 s.
+        Observation::Pose(mut p) => {
+            if (p.time_s - 6.0).abs() < 0.03 || (p.time_s - 9.0).abs() < 0.03 || (p.time_s - 14.0).abs() < 0.03 {
+                jumps += 1;
+                p.world_from_vehicle.translation.vector.x += 5.0;
+            }
+            if p.time_s > 20.0 && p.time_s < 23.0 { vec![] } else { vec![Observation::Pose(p)] }
+        }
+        Observation::Imu(i) if i.time_s > 20.0 && i.time_s < 23.0 => vec![],
+        o => vec![o],
+    });
+    let u = &rep.usage;
+    println!("usage {u:?}\nwarnings {:?}", rep.warnings);
+    assert_eq!(u.input.non_finite_points, nan_sweeps);
+    assert!(u.input.out_of_order >= 1);
+    assert!(u.input.empty_sweeps > 0);
+    assert!(u.motion_gated >= jumps, "gated {} of {jumps} jumps", u.motion_gated);
+    assert!(u.longest_pose_gap_s > 2.9);
+    assert!(u.no_pose.iter().sum::<usize>() > 0, "sweeps in the pose gap must go unused");
+    assert_eq!(u.views_per_sensor[2], 0);
+    assert!(rep.warnings.iter().any(|w| w.contains("sensor 2")), "{:?}", rep.warnings);
+    assert!(rep.estimate.observability.held_at_prior.iter().any(|h| h.contains("sensor 2")));
+    assert_eq!(rep.estimate.vehicle_from_lidar[2], data.initial_vehicle_from_lidar[2]);
+    let (r, t) = common::s2s_err(&rep.estimate.vehicle_from_lidar, &data.true_vehicle_from_lidar, 1);
+    assert!(r < 0.2 && t < 2.0, "S2S {r} deg {t} cm with bad input");
 }

@@ -1,1 +1,49 @@
-fn main() {}
+//! LM cost: one iteration and a full solve for N = 1, 16, 64 views of 160x120 fields
+//! (640x480 image), pinhole and division models.
+//!
+//! `cargo bench -p calib-perspective --bench lm -- --warm-up-time 1 --measurement-time 3`
+use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
+use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn calibrator(kind: FieldCameraKind, model: FieldModel, n: usize) -> Calibrator {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let sc = random_scene(kind, n, 640, 480, &mut rng);
+    let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
+    let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap_or_else(|e| panic!("{e}"));
+    for f in sc.fields(160, 120, &noise, &mut rng) {
+        let o = FieldObservation {
+            stamp_ns: 0,
+            image_width: 640,
+            image_height: 480,
+            fields: PerspectiveFields { width: f.width, height: f.height, up: f.up, latitude: f.latitude, up_confidence: f.up_confidence, latitude_confidence: f.latitude_confidence },
+            gravity_prior: None,
+            effective_samples: None,
+        };
+        cal.push(&o).unwrap_or_else(|e| panic!("{e}"));
+    }
+    cal
+}
+
+fn bench(c: &mut Criterion) {
+    for (kind, model) in [(FieldCameraKind::Pinhole, FieldModel::Pinhole), (FieldCameraKind::Division, FieldModel::Division)] {
+        let mut g = c.benchmark_group(format!("lm_iteration_{}", model.name()));
+        for n in [1usize, 16, 64] {
+            let cal = calibrator(kind, model, n);
+            g.bench_with_input(BenchmarkId::from_parameter(n), &cal, |b, cal| b.iter(|| cal.lm_iteration()));
+        }
+        g.finish();
+        let mut g = c.benchmark_group(format!("full_solve_{}", model.name()));
+        g.sample_size(10);
+        for n in [1usize, 16, 64] {
+            let cal = calibrator(kind, model, n);
+            g.bench_with_input(BenchmarkId::from_parameter(n), &cal, |b, cal| b.iter(|| cal.solve()));
+        }
+        g.finish();
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

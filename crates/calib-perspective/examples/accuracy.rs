@@ -2,7 +2,7 @@
 //! 80x60 fields of a 640x480 image, all four models, N = 1 and 5 views.
 //!
 //! `cargo run --release -p calib-perspective --example accuracy -- [seeds]`
-use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
+use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields, RobustLoss};
 use calib_synth::perspective::{FieldCameraKind, FieldNoise, SynthFields, random_scene};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -32,6 +32,13 @@ fn pct(v: &mut [f64], q: f64) -> f64 {
 
 fn main() {
     let seeds: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(50);
+    let loss = match std::env::args().nth(2).as_deref() {
+        Some("cauchy") => RobustLoss::Cauchy { c: 1.0 },
+        Some("huber2") => RobustLoss::Huber { k: 2.0 },
+        Some("tukey") => RobustLoss::Tukey { c: 6.0 },
+        _ => RobustLoss::Huber { k: 1.0 },
+    };
+    println!("loss {loss:?}");
     let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
     for (kind, model) in [
         (FieldCameraKind::Pinhole, FieldModel::Pinhole),
@@ -40,13 +47,13 @@ fn main() {
         (FieldCameraKind::Ucm, FieldModel::Ucm),
     ] {
         for n in [1usize, 5] {
-            let (mut ev, mut eg, mut ek, mut it) = (vec![], vec![], vec![], vec![]);
+            let (mut ev, mut eg, mut ek, mut it, mut sv) = (vec![], vec![], vec![], vec![], vec![]);
             let mut fails = 0;
             for seed in 0..seeds {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
                 let sc = random_scene(kind, 5, 640, 480, &mut rng);
                 let fields = sc.fields(80, 60, &noise, &mut rng);
-                let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap();
+                let mut cal = Calibrator::new(Config { model, loss, ..Config::default() }).unwrap();
                 for f in fields.iter().take(n) {
                     cal.push(&obs(f)).unwrap();
                 }
@@ -56,18 +63,23 @@ fn main() {
                     continue;
                 };
                 ev.push((vfov - sc.vfov_rad()).abs().to_degrees());
-                let g = rep.estimate.views.iter().zip(&sc.ups).map(|(v, u)| v.up_in_camera.dot(u).clamp(-1.0, 1.0).acos().to_degrees()).fold(0.0, f64::max);
-                eg.push(g);
+                for (v, u) in rep.estimate.views.iter().zip(&sc.ups) {
+                    eg.push(v.up_in_camera.dot(u).clamp(-1.0, 1.0).acos().to_degrees());
+                }
+                if let Some(un) = &rep.uncertainty {
+                    sv.push(un.vfov_rad.to_degrees());
+                }
                 ek.push((rep.estimate.distortion - sc.distortion()).abs());
                 it.push(rep.iterations as f64);
             }
-            let succ = ev.iter().zip(&eg).filter(|(a, b)| **a < 1.0 && **b < 1.0).count();
+            let succ = ev.iter().filter(|a| **a < 1.0).count();
+            let gbad = eg.iter().filter(|a| **a >= 1.0).count();
             println!(
-                "{:13} N={n}: success {succ}/{seeds} (unobservable {fails})  vfov err median {:.4}° p90 {:.4}° max {:.3}°  gravity err median {:.4}° p90 {:.4}° max {:.3}°  |dk| median {:.4}  iters median {}",
+                "{:13} N={n}: vfov<1° {succ}/{seeds}, views with gravity>=1° {gbad} (unobservable {fails})  vfov err median {:.4}° p90 {:.4}° max {:.3}°  gravity err median {:.4}° p90 {:.4}° max {:.3}°  |dk| median {:.4}  iters median {}  predicted sigma_vfov median {:.4}°",
                 model.name(),
                 pct(&mut ev.clone(), 0.5), pct(&mut ev.clone(), 0.9), pct(&mut ev, 1.0),
                 pct(&mut eg.clone(), 0.5), pct(&mut eg.clone(), 0.9), pct(&mut eg, 1.0),
-                pct(&mut ek, 0.5), pct(&mut it, 0.5)
+                pct(&mut ek, 0.5), pct(&mut it, 0.5), pct(&mut sv, 0.5)
             );
         }
     }

@@ -58,8 +58,6 @@ pub(crate) struct Px {
     pub sin_lat: f32,
     pub c_up: f32,
     pub c_lat: f32,
-    pub row: u16,
-    pub col: u16,
 }
 
 /// A validated view.
@@ -150,8 +148,6 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
                 sin_lat: if lat_ok { lat.sin() } else { 0.0 },
                 c_up: cu,
                 c_lat: cl,
-                row: row as u16,
-                col: col as u16,
             });
         }
     }

@@ -52,6 +52,8 @@ pub mod stream;
 use calib_core::camera::{Camera, CameraModel, Division, Pinhole, SimpleRadial, Ucm, field_at, roll_pitch_from_up, up_from_roll_pitch};
 use nalgebra::{DMatrix, Vector2, Vector3};
 
+pub use calib_core::robust::RobustLoss;
+
 pub use error::Error;
 pub use fields::{FieldObservation, GravityPrior, PerspectiveFields};
 pub use model::FieldModel;
@@ -101,9 +103,12 @@ pub struct Config {
     pub up_sigma: f64,
     /// Residual scale of sin(latitude). Default 0.01.
     pub latitude_sigma: f64,
-    /// Huber threshold on the scaled residual. Default 1 (GeoCalib's 0.01 with the default
-    /// sigmas).
-    pub huber_threshold: f64,
+    /// Robust loss on the scaled residual (`r/σ`). Default Huber with threshold 1
+    /// (GeoCalib's 0.01 with the default sigmas).
+    pub loss: RobustLoss,
+    /// Optional redescending loss for a final refinement from the `loss` solution (removes
+    /// the bias that asymmetric outliers leave under Huber). Default Cauchy with scale 3.
+    pub refine_loss: Option<RobustLoss>,
     /// Use the up field.
     pub use_up: bool,
     /// Use the latitude field.
@@ -133,7 +138,8 @@ impl Default for Config {
             principal_point: None,
             up_sigma: 0.01,
             latitude_sigma: 0.01,
-            huber_threshold: 1.0,
+            loss: RobustLoss::Huber { k: 1.0 },
+            refine_loss: Some(RobustLoss::Cauchy { c: 3.0 }),
             use_up: true,
             use_latitude: true,
             focal_prior: None,
@@ -240,9 +246,9 @@ pub struct ResidualStats {
     pub latitude_median_deg: f64,
     /// RMS latitude error, degrees.
     pub latitude_rms_deg: f64,
-    /// Fraction of up residuals inside the Huber threshold.
+    /// Fraction of up residuals within 3σ (`up_sigma`).
     pub up_inlier_fraction: f64,
-    /// Fraction of latitude residuals inside the Huber threshold.
+    /// Fraction of latitude residuals within 3σ (`latitude_sigma`).
     pub latitude_inlier_fraction: f64,
 }
 
@@ -342,7 +348,13 @@ pub(crate) fn validate(cfg: &Config) -> Result<(), Error> {
     };
     pos("up_sigma", cfg.up_sigma)?;
     pos("latitude_sigma", cfg.latitude_sigma)?;
-    pos("huber_threshold", cfg.huber_threshold)?;
+    match cfg.loss {
+        RobustLoss::Trivial => {}
+        RobustLoss::Huber { k: t } | RobustLoss::Cauchy { c: t } | RobustLoss::Tukey { c: t } => pos("loss scale", t)?,
+    }
+    if let Some(RobustLoss::Huber { k: t } | RobustLoss::Cauchy { c: t } | RobustLoss::Tukey { c: t }) = cfg.refine_loss {
+        pos("refine_loss scale", t)?;
+    }
     pos("cost_tolerance", cfg.cost_tolerance)?;
     pos("step_tolerance", cfg.step_tolerance)?;
     pos("unobservable_threshold", cfg.unobservable_threshold)?;
@@ -385,14 +397,18 @@ pub(crate) fn settings(cfg: &Config, image_height: u32) -> Settings {
         model: cfg.model,
         sigma_up: cfg.up_sigma,
         sigma_lat: cfg.latitude_sigma,
-        huber: cfg.huber_threshold,
+        loss: cfg.loss,
         use_up: cfg.use_up,
         use_lat: cfg.use_latitude,
-        focal_prior: cfg.focal_prior.map(|p| (p.focal_px.ln(), (p.focal_px / p.sigma_px).powi(2))),
-        distortion_prior: cfg.distortion_prior.map(|p| (p.value, 1.0 / (p.sigma * p.sigma))),
+        intrinsics_prior: if cfg.focal_prior.is_none() && cfg.distortion_prior.is_none() {
+            None
+        } else {
+            let (l0, il) = cfg.focal_prior.map_or((0.0, 0.0), |p| (p.focal_px.ln(), (p.focal_px / p.sigma_px).powi(2)));
+            let (k0, ik) = cfg.distortion_prior.map_or((0.0, 0.0), |p| (p.value, 1.0 / (p.sigma * p.sigma)));
+            Some(([l0, k0], [[il, 0.0], [0.0, ik]]))
+        },
         l_range: (f_of(cfg.vfov_range_deg.1).ln(), f_of(cfg.vfov_range_deg.0).ln()),
         k_range: cfg.model.distortion_range(),
-        max_iterations: cfg.max_iterations,
         cost_tolerance: cfg.cost_tolerance,
         step_tolerance: cfg.step_tolerance,
         lambda0: 0.1,
@@ -440,6 +456,18 @@ impl Calibrator {
             focal_expected_observable: focal_ok,
             message,
         }
+    }
+
+    /// One LM iteration from the trivial start (linearisation of every view, damped Schur
+    /// step, cost of the candidate); returns the candidate's cost. For benchmarks.
+    pub fn lm_iteration(&self) -> Result<f64, Error> {
+        let (w, h) = self.image.ok_or(Error::NoViews)?;
+        let st = settings(&self.cfg, h);
+        let cfg = Config { init: Init::Trivial, ..self.cfg.clone() };
+        let (_, s0) = init_candidates(&cfg, &st, &self.views, w, h).into_iter().next().ok_or(Error::NoViews)?;
+        let (_, lins) = st.build(&self.views, &s0, false);
+        let (dg, dc) = st.step(&lins, &s0, st.lambda0, false).ok_or(Error::NoViews)?;
+        Ok(st.cost(&self.views, &st.apply(&s0, &dg, dc)))
     }
 
     /// Solve. `Err` only without views.
@@ -535,7 +563,14 @@ pub(crate) fn solve_views(cfg: &Config, views: &[View], w: u32, h: u32, start: O
         }
     };
     let initial_cost = st.cost(views, &s0);
-    let (s, final_cost, iterations, termination) = st.lm(views, s0, cfg.max_iterations, false);
+    let (mut s, mut final_cost, mut iterations, mut termination) = st.lm(views, s0, cfg.max_iterations, false);
+    let mut st = st;
+    if let Some(loss) = cfg.refine_loss {
+        st.loss = loss;
+        let (s2, c2, it2, t2) = st.lm(views, s, cfg.max_iterations, false);
+        (s, final_cost, termination) = (s2, c2, t2);
+        iterations += it2;
+    }
     Ok(finish(cfg, &st, views, w, h, s, initial_cost, final_cost, iterations, termination, name))
 }
 
@@ -555,7 +590,7 @@ fn finish(
 ) -> Report {
     let p = st.p();
     let n = views.len();
-    let (hm, mm, lins) = st.joint_matrices(views, &s);
+    let (hm, bm, mm, lins) = st.joint_matrices(views, &s);
     let observability = observability(cfg, &hm, n, p);
     let f = s.l.exp();
     let focal_ok = !matches!(observability, Observability::FocalUnobservable { .. });
@@ -563,8 +598,7 @@ fn finish(
     let hh = h as f64;
     let vfov = 2.0 * (hh / (2.0 * f)).atan();
     let uncertainty = if matches!(observability, Observability::Observable) {
-        hm.clone().cholesky().map(|ch| {
-            let hi = ch.inverse();
+        bm.clone().lu().try_inverse().map(|hi| {
             let cov = &hi * &mm * &hi;
             let dvfov_df = -4.0 * hh / (4.0 * f * f + hh * hh);
             let sl = cov[(2 * n, 2 * n)].max(0.0).sqrt();
@@ -672,6 +706,9 @@ fn median(v: &mut [f64]) -> f64 {
     *v.select_nth_unstable_by(m, f64::total_cmp).1
 }
 
+/// Residuals within this many sigmas count as inliers in [`ResidualStats`].
+const INLIER_SIGMAS: f64 = 3.0;
+
 fn residual_stats(st: &Settings, views: &[View], s: &State) -> ResidualStats {
     let (mut ue, mut le) = (Vec::new(), Vec::new());
     let (mut uin, mut lin) = (0usize, 0usize);
@@ -685,13 +722,13 @@ fn residual_stats(st: &Settings, views: &[View], s: &State) -> ResidualStats {
                 let ang = (ox * e.up[1] - oy * e.up[0]).atan2(ox * e.up[0] + oy * e.up[1]).abs();
                 ue.push(ang.to_degrees());
                 let r2 = (ox - e.up[0]).powi(2) + (oy - e.up[1]).powi(2);
-                uin += usize::from(r2 <= (st.huber * st.sigma_up).powi(2));
+                uin += usize::from(r2 <= (INLIER_SIGMAS * st.sigma_up).powi(2));
             }
             if p.c_lat > 0.0 {
                 let d = ((p.sin_lat as f64).asin() - e.sin_lat.clamp(-1.0, 1.0).asin()).abs();
                 le.push(d.to_degrees());
                 let r = p.sin_lat as f64 - e.sin_lat;
-                lin += usize::from(r * r <= (st.huber * st.sigma_lat).powi(2));
+                lin += usize::from(r * r <= (INLIER_SIGMAS * st.sigma_lat).powi(2));
             }
         }
     }
@@ -714,7 +751,7 @@ pub fn fields_for_camera<C: CameraModel + ?Sized>(
     camera: &C,
     up_in_camera: &Vector3<f64>,
     image_width: u32,
-    image_height: u32,
+    _image_height: u32,
     field_width: usize,
     field_height: usize,
 ) -> PerspectiveFields {

@@ -2,6 +2,8 @@
 //! complement over the per-view gravity blocks (spec §4.3–4.7).
 use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
 
+use calib_core::robust::RobustLoss;
+
 use crate::fields::View;
 use crate::model::{FieldModel, UpFrame, eval_pixel};
 use crate::sphere::{sphere_plus, tangent_basis};
@@ -12,16 +14,13 @@ pub(crate) struct Settings {
     pub model: FieldModel,
     pub sigma_up: f64,
     pub sigma_lat: f64,
-    pub huber: f64,
+    pub loss: RobustLoss,
     pub use_up: bool,
     pub use_lat: bool,
-    /// (ℓ0, information on ℓ).
-    pub focal_prior: Option<(f64, f64)>,
-    /// (k0, information on k).
-    pub distortion_prior: Option<(f64, f64)>,
+    /// Gaussian prior on (ℓ, k): mean and information matrix (zero rows for absent parts).
+    pub intrinsics_prior: Option<([f64; 2], [[f64; 2]; 2])>,
     pub l_range: (f64, f64),
     pub k_range: (f64, f64),
-    pub max_iterations: usize,
     pub cost_tolerance: f64,
     pub step_tolerance: f64,
     pub lambda0: f64,
@@ -43,6 +42,8 @@ pub(crate) struct ViewLin {
     pub g: [f64; 4],
     /// Σ sᵢsᵢᵀ of the per-pixel scores (sandwich "meat"), only when requested.
     pub meat: [[f64; 4]; 4],
+    /// Robust-loss Hessian (sandwich "bread", uses ρ''), only when requested.
+    pub bread: [[f64; 4]; 4],
     pub used: usize,
 }
 
@@ -59,13 +60,27 @@ pub enum Termination {
     MaxIterations,
 }
 
+
+/// Second derivative of the robust loss (calib-core's `RobustLoss` has `rho` and `weight`
+/// only; candidate to move there).
 #[inline]
-fn huber(s: f64, h: f64) -> (f64, f64) {
-    if s <= h * h {
-        (s, 1.0)
-    } else {
-        let r = s.sqrt();
-        (2.0 * h * r - h * h, h / r)
+pub(crate) fn rho2(loss: &RobustLoss, r: f64) -> f64 {
+    let a = r.abs();
+    match *loss {
+        RobustLoss::Trivial => 1.0,
+        RobustLoss::Huber { k } => f64::from(u8::from(a <= k)),
+        RobustLoss::Cauchy { c } => {
+            let q = (r / c).powi(2);
+            (1.0 - q) / ((1.0 + q) * (1.0 + q))
+        }
+        RobustLoss::Tukey { c } => {
+            if a <= c {
+                let q = (r / c).powi(2);
+                (1.0 - q) * (1.0 - 5.0 * q)
+            } else {
+                0.0
+            }
+        }
     }
 }
 
@@ -99,12 +114,22 @@ impl Settings {
         };
         let inv_f = (-l).exp();
         let (iu2, il2) = (1.0 / (self.sigma_up * self.sigma_up), 1.0 / (self.sigma_lat * self.sigma_lat));
-        let h = self.huber;
+        let loss = self.loss;
+        // A pixel outside the model's domain costs as much as the worst residual, so that
+        // moving the intrinsics cannot lower the cost by masking pixels.
+        let out_up = 2.0 * loss.rho(2.0 / self.sigma_up);
+        let out_lat = 2.0 * loss.rho(2.0 / self.sigma_lat);
         let mut out = ViewLin::default();
         for p in &v.px {
             let x = p.dx as f64 * inv_f;
             let y = p.dy as f64 * inv_f;
             let Some(e) = eval_pixel(self.model, x, y, k, &fr, jac) else {
+                if self.use_up {
+                    out.cost += p.c_up as f64 * out_up;
+                }
+                if self.use_lat {
+                    out.cost += p.c_lat as f64 * out_lat;
+                }
                 continue;
             };
             out.used += 1;
@@ -112,13 +137,25 @@ impl Settings {
             if self.use_up && p.c_up > 0.0 {
                 let rx = p.up[0] as f64 - e.up[0];
                 let ry = p.up[1] as f64 - e.up[1];
-                let (rho, psi) = huber((rx * rx + ry * ry) * iu2, h);
+                let rw = ((rx * rx + ry * ry) * iu2).sqrt();
+                let (rho, psi) = (2.0 * loss.rho(rw), loss.weight(rw));
                 let c = p.c_up as f64;
                 out.cost += c * rho;
                 if jac {
                     let a = c * psi * iu2;
                     add_outer::<N>(&mut out.h, a, &e.j_up[0]);
                     add_outer::<N>(&mut out.h, a, &e.j_up[1]);
+                    if meat {
+                        // Bread: ρ'' along the residual direction, ρ'/r across it.
+                        add_outer::<N>(&mut out.bread, a, &e.j_up[0]);
+                        add_outer::<N>(&mut out.bread, a, &e.j_up[1]);
+                        let n = (rx * rx + ry * ry).sqrt().max(1e-300);
+                        let mut jr = [0.0; 4];
+                        for (i, v) in jr.iter_mut().enumerate().take(N) {
+                            *v = (e.j_up[0][i] * rx + e.j_up[1][i] * ry) / n;
+                        }
+                        add_outer::<N>(&mut out.bread, c * iu2 * (rho2(&loss, rw) - psi), &jr);
+                    }
                     for (i, s) in score.iter_mut().enumerate().take(N) {
                         *s += a * (e.j_up[0][i] * rx + e.j_up[1][i] * ry);
                     }
@@ -126,12 +163,16 @@ impl Settings {
             }
             if self.use_lat && p.c_lat > 0.0 {
                 let r = p.sin_lat as f64 - e.sin_lat;
-                let (rho, psi) = huber(r * r * il2, h);
+                let rw = r.abs() / self.sigma_lat;
+                let (rho, psi) = (2.0 * loss.rho(rw), loss.weight(rw));
                 let c = p.c_lat as f64;
                 out.cost += c * rho;
                 if jac {
                     let a = c * psi * il2;
                     add_outer::<N>(&mut out.h, a, &e.j_lat);
+                    if meat {
+                        add_outer::<N>(&mut out.bread, c * il2 * rho2(&loss, rw), &e.j_lat);
+                    }
                     for (i, s) in score.iter_mut().enumerate().take(N) {
                         *s += a * e.j_lat[i] * r;
                     }
@@ -158,6 +199,7 @@ impl Settings {
                     out.g[i] += info * r[i];
                     if meat {
                         out.meat[i][i] += info;
+                        out.bread[i][i] += info;
                     }
                 }
             }
@@ -166,6 +208,7 @@ impl Settings {
             for c in 0..r {
                 out.h[r][c] = out.h[c][r];
                 out.meat[r][c] = out.meat[c][r];
+                out.bread[r][c] = out.bread[c][r];
             }
         }
         out
@@ -173,20 +216,20 @@ impl Settings {
 
     /// Intrinsics prior: (cost, H_cc addition, g_c addition).
     fn intrinsics_prior(&self, l: f64, k: f64) -> (f64, [[f64; 2]; 2], [f64; 2]) {
-        let mut cost = 0.0;
+        let Some((m, info)) = self.intrinsics_prior else {
+            return (0.0, [[0.0; 2]; 2], [0.0; 2]);
+        };
+        let p = self.p();
+        let d = [m[0] - l, if p == 2 { m[1] - k } else { 0.0 }];
         let mut h = [[0.0; 2]; 2];
         let mut g = [0.0; 2];
-        if let Some((l0, info)) = self.focal_prior {
-            cost += info * (l - l0) * (l - l0);
-            h[0][0] += info;
-            g[0] += info * (l0 - l);
-        }
-        if self.p() == 2
-            && let Some((k0, info)) = self.distortion_prior
-        {
-            cost += info * (k - k0) * (k - k0);
-            h[1][1] += info;
-            g[1] += info * (k0 - k);
+        let mut cost = 0.0;
+        for a in 0..p {
+            for b in 0..p {
+                h[a][b] = info[a][b];
+                g[a] += info[a][b] * d[b];
+                cost += d[a] * info[a][b] * d[b];
+            }
         }
         (cost, h, g)
     }
@@ -316,20 +359,22 @@ impl Settings {
         (s, cost, it, term)
     }
 
-    /// Dense joint information matrix H and sandwich meat M in (δ per view, ℓ, k), undamped,
-    /// with intrinsics priors; view meats are multiplied by the view's inflation.
-    pub fn joint_matrices(&self, views: &[View], s: &State) -> (DMatrix<f64>, DMatrix<f64>, Vec<ViewLin>) {
+    /// Dense joint Gauss–Newton matrix H, sandwich bread B and meat M in (δ per view, ℓ, k),
+    /// undamped, with intrinsics priors; view meats are multiplied by the view's inflation.
+    pub fn joint_matrices(&self, views: &[View], s: &State) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<ViewLin>) {
         let (_, lins) = self.build(views, s, true);
         let p = self.p();
         let n = views.len();
         let dim = 2 * n + p;
         let mut h = DMatrix::zeros(dim, dim);
         let mut m = DMatrix::zeros(dim, dim);
+        let mut br = DMatrix::zeros(dim, dim);
         for (i, (l, v)) in lins.iter().zip(views).enumerate() {
             let idx = |a: usize| if a < 2 { 2 * i + a } else { 2 * n + a - 2 };
             for a in 0..2 + p {
                 for b in 0..2 + p {
                     h[(idx(a), idx(b))] += l.h[a][b];
+                    br[(idx(a), idx(b))] += l.bread[a][b];
                     m[(idx(a), idx(b))] += l.meat[a][b] * v.inflation;
                 }
             }
@@ -339,8 +384,9 @@ impl Settings {
             for b in 0..p {
                 h[(2 * n + a, 2 * n + b)] += hp[a][b];
                 m[(2 * n + a, 2 * n + b)] += hp[a][b];
+                br[(2 * n + a, 2 * n + b)] += hp[a][b];
             }
         }
-        (h, m, lins)
+        (h, br, m, lins)
     }
 }

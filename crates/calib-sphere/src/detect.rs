@@ -21,7 +21,6 @@ use crate::conic::{
 use crate::error::SphereError;
 use crate::image::{
     GreyImage, Image, Mask, canny, colour_mask, connected_components, convex_hull_area,
-    saturation_image,
 };
 
 /// Settings of the image detector. Units are in the names.
@@ -533,7 +532,7 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
 /// maximum of the directional derivative within +-4 px of the coarse contour, refined by a
 /// parabola through its neighbours.
 fn subpixel_contour(
-    img: &GreyImage,
+    imgs: &[GreyImage],
     e: &Ellipse,
     n_profiles: usize,
     min_contrast: f64,
@@ -543,7 +542,8 @@ fn subpixel_contour(
     let ns = (2.0 * HALF_PX / STEP_PX) as usize + 1;
     let mut out = Vec::with_capacity(n_profiles);
     let u = e.major_dir();
-    let mut vals = vec![0f64; ns];
+    let nc = imgs.len();
+    let mut vals = vec![0f64; ns * nc];
     for k in 0..n_profiles {
         let t = k as f64 * std::f64::consts::TAU / n_profiles as f64;
         let d = Vector2::new(t.cos(), t.sin());
@@ -552,21 +552,29 @@ fn subpixel_contour(
         let rho = 1.0 / ((x / e.semi_major).powi(2) + (y / e.semi_minor).powi(2)).sqrt();
         let s0 = rho - HALF_PX;
         let mut ok = true;
-        for (i, v) in vals.iter_mut().enumerate() {
+        'samples: for i in 0..ns {
             let p = e.center + d * (s0 + i as f64 * STEP_PX);
-            match img.bilinear(p.x, p.y) {
-                Some(val) => *v = val,
-                None => {
-                    ok = false;
-                    break;
+            for (c, img) in imgs.iter().enumerate() {
+                match img.bilinear(p.x, p.y) {
+                    Some(val) => vals[c * ns + i] = val,
+                    None => {
+                        ok = false;
+                        break 'samples;
+                    }
                 }
             }
         }
         if !ok {
             continue;
         }
+        // Colour edge strength: norm over channels of the directional derivative.
         let der: Vec<f64> = (1..ns - 1)
-            .map(|i| (vals[i + 1] - vals[i - 1]) / (2.0 * STEP_PX))
+            .map(|i| {
+                (0..nc)
+                    .map(|c| ((vals[c * ns + i + 1] - vals[c * ns + i - 1]) / (2.0 * STEP_PX)).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            })
             .collect();
         let (mut bi, mut bv) = (0usize, 0f64);
         for (i, dv) in der.iter().enumerate() {
@@ -734,13 +742,13 @@ fn undistort(camera: &dyn CameraModel, k: &Matrix3<f64>, p: &Vector2<f64>) -> Op
 
 fn evaluate_candidate<R: Rng + ?Sized>(
     cand: &Candidate,
-    scalar: &GreyImage,
+    scalar: &[GreyImage],
     camera: &dyn CameraModel,
     cfg: &DetectorConfig,
     rho: (f64, f64),
     rng: &mut R,
 ) -> Result<ImageDetection, ImageRejection> {
-    let (w, h) = (scalar.width as f64, scalar.height as f64);
+    let (w, h) = (scalar[0].width as f64, scalar[0].height as f64);
     let m = cfg.border_margin_px;
     let inside = |p: &Vector2<f64>| p.x >= m && p.y >= m && p.x <= w - 1.0 - m && p.y <= h - 1.0 - m;
     let coarse: Vec<Vector2<f64>> = cand.points.iter().filter(|p| inside(p)).copied().collect();
@@ -916,16 +924,33 @@ pub fn detect_sphere<R: Rng + ?Sized>(
     let rho = radius_range_px(camera, cfg);
     let mut results: Vec<Result<ImageDetection, ImageRejection>> = Vec::new();
     if let Some(hue) = cfg.target_hue_deg {
-        let sat = saturation_image(img).gaussian_blur(0.7);
-        for cand in colour_candidates(img, hue, cfg, rho) {
-            results.push(evaluate_candidate(&cand, &sat, camera, cfg, rho, rng));
+        let cands = colour_candidates(img, hue, cfg, rho);
+        if !cands.is_empty() {
+            // Contour positions from the colour gradient of the RGB channels (the saturation
+            // channel is nonlinear in the blur mixture and biases the edge by ~0.2 px).
+            let chans: Vec<GreyImage> = img
+                .channels()
+                .into_iter()
+                .map(|c| c.gaussian_blur(0.7))
+                .collect();
+            for cand in cands {
+                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rho, rng));
+            }
         }
     }
     let colour_found = results.iter().any(|r| r.is_ok());
     if cfg.use_edges && !colour_found {
         let grey = img.grey().gaussian_blur(cfg.blur_sigma_px);
-        for cand in edge_candidates(&grey, cfg, rho) {
-            results.push(evaluate_candidate(&cand, &grey, camera, cfg, rho, rng));
+        let cands = edge_candidates(&grey, cfg, rho);
+        if !cands.is_empty() {
+            let chans: Vec<GreyImage> = img
+                .channels()
+                .into_iter()
+                .map(|c| c.gaussian_blur(cfg.blur_sigma_px))
+                .collect();
+            for cand in cands {
+                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rho, rng));
+            }
         }
     }
     let mut accepted: Vec<ImageDetection> = Vec::new();

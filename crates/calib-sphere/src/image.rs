@@ -62,6 +62,18 @@ impl Image {
         })
     }
 
+    /// Each channel as a grey image (one for mono, three for RGB).
+    pub fn channels(&self) -> Vec<GreyImage> {
+        let c = self.format.channels();
+        (0..c)
+            .map(|k| GreyImage {
+                width: self.width,
+                height: self.height,
+                data: self.data.iter().skip(k).step_by(c).map(|&v| v as f32).collect(),
+            })
+            .collect()
+    }
+
     /// Grey levels (0..255) as f32, Rec. 601 luma for RGB.
     pub fn grey(&self) -> GreyImage {
         let n = self.width * self.height;

@@ -91,7 +91,7 @@ impl Default for LidarConfig {
             inlier_m: 0.02,
             min_inliers: 12,
             min_purity: 0.6,
-            free_radius_tol_m: 0.015,
+            free_radius_tol_m: 0.025,
             max_incidence_deg: 72.0,
             ray_merge_rad: 1e-3,
             min_returns_per_ray: 3,

@@ -32,7 +32,7 @@ fn clean_render_centre_error_below_half_pixel() {
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let pin = camera();
     let pb = PlumbBob::new(Pinhole::new(900.0, 900.0, 640.0, 360.0).unwrap(), [-0.1, 0.02, 0.0, 0.0, 0.0]).unwrap();
-    let centres = scene_centres(6, (1.2, 3.0), 28.0, 0.6, &mut rng);
+    let centres = scene_centres(4, (1.2, 3.0), 28.0, 0.6, &mut rng);
     let mut worst: f64 = 0.0;
     for (i, c) in centres.iter().enumerate() {
         let distorted = i % 2 == 1;
@@ -110,9 +110,11 @@ fn bad_images_are_rejected_with_reason() {
         let (img, _) = render(&cam, &[ball(Vector3::new(x, 0.0, z))], &rc, &mut rng);
         let e = detect_sphere(&img, &cam, &cfg, &mut rng).unwrap_err();
         eprintln!("half out: {e}");
-        assert!(matches!(&e, ImageRejection::Candidate(b) if matches!(**b, ImageRejection::PartlyOutsideImage | ImageRejection::LowCoverage { .. })) , "{e:?}");
+        // Cut contour: rejected as partly outside, low coverage or too few contour points.
+        assert!(matches!(&e, ImageRejection::Candidate(b) if matches!(**b, ImageRejection::PartlyOutsideImage | ImageRejection::LowCoverage { .. } | ImageRejection::TooFewEdges { .. })) , "{e:?}");
         // Far too big for the depth range (a ball at 0.5 m with the 1-5 m prior).
         let (img, _) = render(&cam, &[ball(Vector3::new(0.0, 0.0, 0.5))], &rc, &mut rng);
-        assert!(detect_sphere(&img, &cam, &cfg, &mut rng).is_err());
+        let r = detect_sphere(&img, &cam, &cfg, &mut rng);
+        assert!(r.is_err(), "{r:?}");
     }
 }

@@ -128,21 +128,20 @@ pub struct ImuRecording {
     pub truth: ImuTruth,
 }
 
+/// `(accelerometer samples, magnetometer samples)` of one static set.
+pub type SetSamples = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
 /// Raw samples of each static set without timestamps (for tests of the reduction-level API).
 #[derive(Clone, Debug)]
 pub struct ImuSets {
     /// `(accelerometer samples, magnetometer samples)` per set.
-    pub sets: Vec<(Vec<Vector3<f64>>, Vec<Vector3<f64>>)>,
+    pub sets: Vec<SetSamples>,
     /// Ground truth.
     pub truth: ImuTruth,
 }
 
 fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
-    Vector3::new(
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-        StandardNormal.sample(rng),
-    )
+    Vector3::new(StandardNormal.sample(rng), StandardNormal.sample(rng), StandardNormal.sample(rng))
 }
 
 /// Uniformly random rotation (Shoemake).
@@ -151,12 +150,7 @@ fn random_rotation(rng: &mut ChaCha8Rng) -> UnitQuaternion<f64> {
     let u2: f64 = rng.random::<f64>() * std::f64::consts::TAU;
     let u3: f64 = rng.random::<f64>() * std::f64::consts::TAU;
     let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
-    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        b * u3.cos(),
-        a * u2.sin(),
-        a * u2.cos(),
-        b * u3.sin(),
-    ))
+    UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(b * u3.cos(), a * u2.sin(), a * u2.cos(), b * u3.sin()))
 }
 
 fn random_cov(rng: &mut ChaCha8Rng, sigma: f64, shape: NoiseShape) -> Matrix3<f64> {
@@ -304,12 +298,7 @@ pub fn generate_recording(sc: &ImuScenario, seed: u64) -> ImuRecording {
         let dist = if d { 1.05 } else { 1.0 };
         mag.push((tk, truth.mag_gain * (q * m) * dist + truth.mag_bias + lm * normal3(&mut rng)));
     }
-    ImuRecording {
-        accel,
-        mag,
-        gyro,
-        truth,
-    }
+    ImuRecording { accel, mag, gyro, truth }
 }
 
 #[cfg(test)]

@@ -6,3 +6,5 @@ pub mod imu;
 pub mod multilidar;
 pub mod sphere;
 pub mod perspective;
+#[cfg(feature = "bag")]
+pub mod basic;

@@ -19,11 +19,16 @@ pub struct Aabb {
     pub max: Vector3<f64>,
 }
 
-/// Ground plane z = 0 plus boxes standing on it.
+/// Ground plane z = 0 plus boxes standing on it, the whole target turned by `yaw_rad` about
+/// the vertical through `pivot`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
-    /// Boxes.
+    /// Boxes (in the target's own axes, placed at `pivot`).
     pub boxes: Vec<Aabb>,
+    /// Rotation of the target about the vertical (rad).
+    pub yaw_rad: f64,
+    /// Pivot of that rotation (world).
+    pub pivot: Vector3<f64>,
 }
 
 impl Scene {
@@ -40,12 +45,26 @@ impl Scene {
                 b([-0.6, 0.0, 1.0], [0.0, 0.4, 1.6]),
                 b([0.6, -0.4, 0.0], [0.9, -0.1, 0.5]),
             ],
+            yaw_rad: 0.0,
+            pivot: c,
         }
     }
 
+    /// The same target turned by `yaw_rad` about its base centre. At 45 degrees two of its
+    /// vertical faces are seen from every direction within 90 degrees of the diagonal, so
+    /// sensors that view it from different sides still share surfaces.
+    pub fn turned(mut self, yaw_rad: f64) -> Self {
+        self.yaw_rad = yaw_rad;
+        self
+    }
+
     /// Distance along the unit ray `o + r d` to the first hit (boxes or ground), if any.
-    pub fn raycast(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Option<f64> {
+    pub fn raycast(&self, o_world: &Vector3<f64>, d_world: &Vector3<f64>) -> Option<f64> {
         let mut best = f64::INFINITY;
+        // Boxes are axis-aligned in the target's frame: turn the ray into it.
+        let inv = UnitQuaternion::from_euler_angles(0.0, 0.0, -self.yaw_rad);
+        let o = &(inv * (o_world - self.pivot) + self.pivot);
+        let d = &(inv * d_world);
         for b in &self.boxes {
             let mut tn = f64::NEG_INFINITY;
             let mut tf = f64::INFINITY;
@@ -67,8 +86,8 @@ impl Scene {
                 best = tn;
             }
         }
-        if d.z < -1e-12 {
-            let tg = -o.z / d.z;
+        if d_world.z < -1e-12 {
+            let tg = -o_world.z / d_world.z;
             if tg > 0.0 && tg < best {
                 best = tg;
             }
@@ -76,7 +95,7 @@ impl Scene {
         best.is_finite().then_some(best)
     }
 
-    /// Centre of the boxes' joint bounding box.
+    /// Centre of the boxes' joint bounding box (world).
     pub fn target_centre(&self) -> Vector3<f64> {
         let mut lo = Vector3::repeat(f64::INFINITY);
         let mut hi = Vector3::repeat(f64::NEG_INFINITY);
@@ -84,7 +103,8 @@ impl Scene {
             lo = lo.inf(&b.min);
             hi = hi.sup(&b.max);
         }
-        (lo + hi) / 2.0
+        let c = (lo + hi) / 2.0;
+        UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw_rad) * (c - self.pivot) + self.pivot
     }
 }
 
@@ -110,12 +130,13 @@ pub struct LidarModel {
 }
 
 impl Default for LidarModel {
-    /// 120 x 25 degrees like the CaLiV sample, on a coarse 0.2 x 0.5 degree grid.
+    /// 120 x 25 degrees like the CaLiV sample, on a 0.1 x 0.25 degree grid (the sample has
+    /// 0.18 x 0.166; a 0.2 x 0.5 grid leaves too few points on a 1.5 m target at 20 m).
     fn default() -> Self {
         Self {
             azimuth_half_fov_rad: 60f64.to_radians(),
-            azimuth_step_rad: 0.2f64.to_radians(),
-            beams: 50,
+            azimuth_step_rad: 0.1f64.to_radians(),
+            beams: 101,
             elevation_half_fov_rad: 12.5f64.to_radians(),
             range_noise_m: 0.02,
             min_range_m: 1.0,
@@ -312,6 +333,11 @@ pub struct Scenario {
     pub initial_translation_error_m: f64,
 }
 
+/// Yaw of the scenario targets (rad): turned so that sensors viewing it from the west-north-west
+/// and the west-south-west share two vertical faces (an axis-aligned target shows them disjoint
+/// faces, and views of disjoint faces cannot be registered to each other).
+pub const TARGET_YAW_RAD: f64 = std::f64::consts::FRAC_PI_4;
+
 /// The front/rear rig of the CaLiV sample (10 deg down-pitch); with `three`, a left sensor.
 pub fn calib_rig(three: bool) -> Vec<Isometry3<f64>> {
     let t = |rpy: [f64; 3], p: [f64; 3]| {
@@ -334,7 +360,7 @@ impl Scenario {
     /// The spec's U-turn (radius 9.1 m, 10 m straights, 1.5 m/s) past the target at (15, -9).
     pub fn u_turn(three_sensors: bool) -> Self {
         Self {
-            scene: Scene::asymmetric_target(Vector3::new(15.0, -9.0, 0.0)),
+            scene: Scene::asymmetric_target(Vector3::new(15.0, -9.0, 0.0)).turned(TARGET_YAW_RAD),
             drive: Drive {
                 path: Path::UTurn {
                     radius_m: 9.1,
@@ -363,7 +389,7 @@ impl Scenario {
                 },
                 speed_m_s: 1.5,
             },
-            scene: Scene::asymmetric_target(Vector3::new(12.0, -6.0, 0.0)),
+            scene: Scene::asymmetric_target(Vector3::new(12.0, -6.0, 0.0)).turned(TARGET_YAW_RAD),
             ..Self::u_turn(three_sensors)
         }
     }

@@ -1,5 +1,5 @@
 //! Shared helpers of the integration tests.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used)]
 use calib_imu::{Calibrator, Config, Estimate, Observation, Report, SetStats};
 use calib_synth::imu::{ImuRecording, ImuSets, ImuTruth};
 use nalgebra::{Matrix3, SymmetricEigen, UnitQuaternion, Vector3};

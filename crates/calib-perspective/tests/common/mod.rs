@@ -1,0 +1,35 @@
+//! Shared helpers of the integration tests.
+#![allow(dead_code)]
+use calib_perspective::{FieldObservation, PerspectiveFields};
+use calib_synth::perspective::{FieldNoise, SynthFields};
+
+pub const IMAGE_W: u32 = 640;
+pub const IMAGE_H: u32 = 480;
+
+pub fn obs(f: &SynthFields) -> FieldObservation {
+    FieldObservation {
+        stamp_ns: 0,
+        image_width: IMAGE_W,
+        image_height: IMAGE_H,
+        fields: PerspectiveFields {
+            width: f.width,
+            height: f.height,
+            up: f.up.clone(),
+            latitude: f.latitude.clone(),
+            up_confidence: f.up_confidence.clone(),
+            latitude_confidence: f.latitude_confidence.clone(),
+        },
+        gravity_prior: None,
+        effective_samples: None,
+    }
+}
+
+/// The acceptance noise of the issue: 1° on both fields, 10 % outliers.
+pub fn acceptance_noise() -> FieldNoise {
+    FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 }
+}
+
+pub fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
