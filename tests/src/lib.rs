@@ -77,7 +77,7 @@ pub fn run_peer(script: &str, args: &[&std::ffi::OsStr]) -> Result<PeerOutput, S
 #[macro_export]
 macro_rules! all_msg_types {
     ($callback:ident) => {
-        $callback!(
+        $callback! {
             ::calib_msgs::arbicalib_msgs::CalibrationProgress,
             ::calib_msgs::arbicalib_msgs::CameraCalibration,
             ::calib_msgs::arbicalib_msgs::ExtrinsicCalibration,
@@ -118,7 +118,7 @@ macro_rules! all_msg_types {
             ::calib_msgs::std_msgs::Header,
             ::calib_msgs::std_msgs::StringMsg,
             ::calib_msgs::tf2_msgs::TFMessage,
-        )
+        }
     };
 }
 

@@ -33,7 +33,8 @@ pub enum Compression {
 pub struct WriteOptions {
     /// Chunk compression.
     pub compression: Compression,
-    /// Target uncompressed chunk size, bytes.
+    /// Target uncompressed chunk size, bytes (default 768 KiB, as rosbag2: a crash loses at most
+    /// one chunk).
     pub chunk_size: u64,
     /// Write a rosbag2 folder (`<path>/<name>.mcap` + `metadata.yaml`) instead of a bare file.
     /// By default a path ending in `.mcap` is a bare file and anything else a folder.
@@ -44,7 +45,7 @@ pub struct WriteOptions {
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions { compression: Compression::Zstd, chunk_size: 4 << 20, folder: None, overwrite: true }
+        WriteOptions { compression: Compression::Zstd, chunk_size: 768 << 10, folder: None, overwrite: true }
     }
 }
 

@@ -47,8 +47,7 @@ impl GeodesicGrid {
     pub fn new(level: u32) -> Self {
         let level = level.min(MAX_LEVEL);
         let (v, faces) = icosahedron();
-        let mut tris: Vec<[Vector3<f64>; 3]> =
-            faces.iter().map(|f| [v[f[0]], v[f[1]], v[f[2]]]).collect();
+        let mut tris: Vec<[Vector3<f64>; 3]> = faces.iter().map(|f| [v[f[0]], v[f[1]], v[f[2]]]).collect();
         for _ in 0..level {
             let mut next = Vec::with_capacity(tris.len() * 4);
             for [a, b, c] in tris {
@@ -62,10 +61,7 @@ impl GeodesicGrid {
             }
             tris = next;
         }
-        let centers = tris
-            .iter()
-            .map(|[a, b, c]| (a + b + c).normalize())
-            .collect();
+        let centers = tris.iter().map(|[a, b, c]| (a + b + c).normalize()).collect();
         Self { level, centers }
     }
 
@@ -177,9 +173,7 @@ mod tests {
             let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
             let r = (1.0 - z * z).sqrt();
             let t = golden * i as f64;
-            counts[g
-                .nearest_cell(&Vector3::new(r * t.cos(), r * t.sin(), z))
-                .unwrap()] += 1;
+            counts[g.nearest_cell(&Vector3::new(r * t.cos(), r * t.sin(), z)).unwrap()] += 1;
         }
         let expect = n as f64 / 80.0;
         for c in counts {

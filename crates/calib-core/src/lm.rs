@@ -147,11 +147,7 @@ fn cost_of(r: &DVector<f64>, loss: &RobustLoss) -> f64 {
 }
 
 /// Central-difference Jacobian through the problem's retraction.
-pub fn numeric_jacobian<P: LeastSquaresProblem>(
-    problem: &P,
-    x: &P::Params,
-    step: f64,
-) -> DMatrix<f64> {
+pub fn numeric_jacobian<P: LeastSquaresProblem>(problem: &P, x: &P::Params, step: f64) -> DMatrix<f64> {
     let n = problem.num_params();
     let r0 = problem.residuals(x);
     let mut j = DMatrix::zeros(r0.len(), n);
@@ -185,21 +181,12 @@ fn jacobian_at<P: LeastSquaresProblem>(
         }
     };
     if j.nrows() != m || j.ncols() != n {
-        return Err(Error::JacobianShape {
-            rows: j.nrows(),
-            cols: j.ncols(),
-            expected_rows: m,
-            expected_cols: n,
-        });
+        return Err(Error::JacobianShape { rows: j.nrows(), cols: j.ncols(), expected_rows: m, expected_cols: n });
     }
     Ok(j)
 }
 
-fn normal_equations(
-    j: &DMatrix<f64>,
-    r: &DVector<f64>,
-    loss: &RobustLoss,
-) -> (DMatrix<f64>, DVector<f64>, f64) {
+fn normal_equations(j: &DMatrix<f64>, r: &DVector<f64>, loss: &RobustLoss) -> (DMatrix<f64>, DVector<f64>, f64) {
     let w = DVector::from_iterator(r.len(), r.iter().map(|&x| loss.weight(x)));
     let mut jw = j.clone();
     for (i, mut row) in jw.row_iter_mut().enumerate() {
@@ -270,11 +257,7 @@ pub fn solve<P: LeastSquaresProblem>(
                 }
                 let x_new = problem.retract(&x, &delta);
                 let r_new = problem.residuals(&x_new);
-                let cost_new = if r_new.len() == m {
-                    cost_of(&r_new, &cfg.loss)
-                } else {
-                    f64::NAN
-                };
+                let cost_new = if r_new.len() == m { cost_of(&r_new, &cfg.loss) } else { f64::NAN };
                 if cost_new.is_finite() && cost_new < cost {
                     let rel = (cost - cost_new) / cost.max(f64::MIN_POSITIVE);
                     x = x_new;
@@ -301,14 +284,7 @@ pub fn solve<P: LeastSquaresProblem>(
         let j = jacobian_at(problem, &x, cfg, m)?;
         let (h, _, wrr) = normal_equations(&j, &r, &cfg.loss);
         let cov = h.cholesky().map(|c| c.inverse());
-        (
-            cov,
-            if dof > 0 {
-                Some(wrr / dof as f64)
-            } else {
-                None
-            },
-        )
+        (cov, if dof > 0 { Some(wrr / dof as f64) } else { None })
     } else {
         (None, None)
     };
@@ -351,13 +327,7 @@ mod tests {
             2
         }
         fn residuals(&self, x: &DVector<f64>) -> DVector<f64> {
-            DVector::from_iterator(
-                self.t.len(),
-                self.t
-                    .iter()
-                    .zip(&self.y)
-                    .map(|(t, y)| x[0] * (x[1] * t).exp() - y),
-            )
+            DVector::from_iterator(self.t.len(), self.t.iter().zip(&self.y).map(|(t, y)| x[0] * (x[1] * t).exp() - y))
         }
         fn jacobian(&self, x: &DVector<f64>) -> Option<DMatrix<f64>> {
             if !self.analytic {
@@ -380,10 +350,7 @@ mod tests {
         use rand::Rng;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let t: Vec<f64> = (0..50).map(|i| i as f64 * 0.05).collect();
-        let y = t
-            .iter()
-            .map(|t| 2.0 * (-1.3 * t).exp() + noise * (rng.random::<f64>() - 0.5) * 12f64.sqrt())
-            .collect();
+        let y = t.iter().map(|t| 2.0 * (-1.3 * t).exp() + noise * (rng.random::<f64>() - 0.5) * 12f64.sqrt()).collect();
         (t, y)
     }
 
@@ -391,11 +358,7 @@ mod tests {
     fn exp_fit_converges_analytic_and_numeric() {
         let (t, y) = exp_data(0.0, 1);
         for analytic in [true, false] {
-            let p = ExpFit {
-                t: t.clone(),
-                y: y.clone(),
-                analytic,
-            };
+            let p = ExpFit { t: t.clone(), y: y.clone(), analytic };
             let rep = solve(&p, DVector::from_vec(vec![1.0, 0.0]), &LmConfig::default()).unwrap();
             assert!(rep.termination.is_converged(), "{:?}", rep.termination);
             assert!((rep.params[0] - 2.0).abs() < 1e-8 && (rep.params[1] + 1.3).abs() < 1e-8);
@@ -411,11 +374,7 @@ mod tests {
         let mut pred = Vec::new();
         for seed in 0..40 {
             let (t, y) = exp_data(0.01, seed);
-            let p = ExpFit {
-                t,
-                y,
-                analytic: true,
-            };
+            let p = ExpFit { t, y, analytic: true };
             let rep = solve(&p, DVector::from_vec(vec![1.5, -1.0]), &LmConfig::default()).unwrap();
             let s2 = rep.sigma2.unwrap();
             assert!(s2 > 0.5e-4 && s2 < 2e-4, "{s2}");
@@ -450,8 +409,7 @@ mod tests {
             let mut j = DMatrix::zeros(3 * self.a.len(), 3);
             for (i, a) in self.a.iter().enumerate() {
                 // d(R exp(w) a)/dw = -R [a]x
-                j.fixed_view_mut::<3, 3>(3 * i, 0)
-                    .copy_from(&(-r.matrix() * so3::hat(a)));
+                j.fixed_view_mut::<3, 3>(3 * i, 0).copy_from(&(-r.matrix() * so3::hat(a)));
             }
             Some(j)
         }
@@ -463,30 +421,17 @@ mod tests {
     #[test]
     fn rotation_fit_on_manifold_with_outlier_and_huber() {
         let truth = so3::exp(&Vector3::new(0.5, -1.0, 2.0));
-        let a: Vec<Vector3<f64>> = (0..10)
-            .map(|i| {
-                Vector3::new(
-                    (i as f64).sin(),
-                    (i as f64 * 0.7).cos(),
-                    0.3 * i as f64 - 1.0,
-                )
-            })
-            .collect();
+        let a: Vec<Vector3<f64>> =
+            (0..10).map(|i| Vector3::new((i as f64).sin(), (i as f64 * 0.7).cos(), 0.3 * i as f64 - 1.0)).collect();
         let mut b: Vec<Vector3<f64>> = a.iter().map(|v| truth * v).collect();
-        let p = RotFit {
-            a: a.clone(),
-            b: b.clone(),
-        };
+        let p = RotFit { a: a.clone(), b: b.clone() };
         let rep = solve(&p, Rotation3::identity(), &LmConfig::default()).unwrap();
         assert!(so3::angle_between(&rep.params, &truth) < 1e-9);
         // one gross outlier: Huber keeps the error small, plain LS does not
         b[3] += Vector3::new(5.0, 0.0, 0.0);
         let p = RotFit { a, b };
         let plain = solve(&p, Rotation3::identity(), &LmConfig::default()).unwrap();
-        let cfg = LmConfig {
-            loss: RobustLoss::Tukey { c: 1.0 },
-            ..LmConfig::default()
-        };
+        let cfg = LmConfig { loss: RobustLoss::Tukey { c: 1.0 }, ..LmConfig::default() };
         let robust = solve(&p, plain.params, &cfg).unwrap();
         let e_plain = so3::angle_between(&plain.params, &truth);
         let e_robust = so3::angle_between(&robust.params, &truth);
@@ -511,9 +456,6 @@ mod tests {
                 x + d
             }
         }
-        assert!(matches!(
-            solve(&Bad, DVector::zeros(2), &LmConfig::default()),
-            Err(Error::NonFiniteCost { .. })
-        ));
+        assert!(matches!(solve(&Bad, DVector::zeros(2), &LmConfig::default()), Err(Error::NonFiniteCost { .. })));
     }
 }

@@ -8,9 +8,7 @@
 //!   `Jl(phi) * rho` (the group exponential, not "translation then rotation").
 //! - Perturbations are on the right, in the body (source) frame: [`plus`]`(T, xi) = T * exp(xi)`.
 use crate::so3;
-use nalgebra::{
-    Isometry3, Matrix3, Matrix3x6, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6,
-};
+use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// Exponential map from the tangent `[rho; phi]` to an isometry.
 pub fn exp(xi: &Vector6<f64>) -> Isometry3<f64> {
@@ -67,17 +65,13 @@ pub fn point_jacobian(t: &Isometry3<f64>, p: &Vector3<f64>) -> Matrix3x6<f64> {
     let r: Matrix3<f64> = t.rotation.to_rotation_matrix().into_inner();
     let mut j = Matrix3x6::zeros();
     j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    j.fixed_view_mut::<3, 3>(0, 3)
-        .copy_from(&(-r * so3::hat(p)));
+    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-r * so3::hat(p)));
     j
 }
 
 /// Isometry from a translation (m) and REP-103 roll/pitch/yaw (rad).
 pub fn from_xyz_rpy(xyz: &Vector3<f64>, roll: f64, pitch: f64, yaw: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::from(*xyz),
-        so3::quat_from_rpy(roll, pitch, yaw),
-    )
+    Isometry3::from_parts(Translation3::from(*xyz), so3::quat_from_rpy(roll, pitch, yaw))
 }
 
 /// Isometry from a translation (m) and a unit quaternion.
@@ -106,10 +100,8 @@ mod tests {
 
     fn hat6(x: &Vector6<f64>) -> Matrix4<f64> {
         let mut m = Matrix4::zeros();
-        m.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&so3::hat(&x.fixed_rows::<3>(3).into_owned()));
-        m.fixed_view_mut::<3, 1>(0, 3)
-            .copy_from(&x.fixed_rows::<3>(0));
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&so3::hat(&x.fixed_rows::<3>(3).into_owned()));
+        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&x.fixed_rows::<3>(0));
         m
     }
 
@@ -128,11 +120,7 @@ mod tests {
         let a = exp(&xi([0.3, -0.2, 1.0, 0.1, 0.2, -0.3]));
         let b = exp(&xi([-1.0, 0.5, 0.2, -0.7, 0.1, 0.4]));
         let p = Vector3::new(0.3, 2.0, -1.0);
-        assert!(
-            (compose(&a, &b) * nalgebra::Point3::from(p) - a * (b * nalgebra::Point3::from(p)))
-                .norm()
-                < 1e-12
-        );
+        assert!((compose(&a, &b) * nalgebra::Point3::from(p) - a * (b * nalgebra::Point3::from(p))).norm() < 1e-12);
         assert!((compose(&a, &invert(&a)).to_homogeneous() - Matrix4::identity()).norm() < 1e-12);
         let inv_ab = invert(&compose(&a, &b));
         let ib_ia = compose(&invert(&b), &invert(&a));
@@ -166,10 +154,7 @@ mod tests {
         let t = from_xyz_rpy(&Vector3::new(1.0, 2.0, 3.0), 0.1, 0.2, 0.3);
         assert!(t.rotation.angle_to(&so3::quat_from_rpy(0.1, 0.2, 0.3)) < 1e-15);
         assert_eq!(t.translation.vector, Vector3::new(1.0, 2.0, 3.0));
-        let u = from_parts(
-            &Vector3::zeros(),
-            so3::exp_quat(&Vector3::new(0.0, 0.0, 0.5)),
-        );
+        let u = from_parts(&Vector3::zeros(), so3::exp_quat(&Vector3::new(0.0, 0.0, 0.5)));
         assert!((log(&u)[5] - 0.5).abs() < 1e-15);
     }
 }

@@ -21,11 +21,7 @@ pub fn hat(w: &Vector3<f64>) -> Matrix3<f64> {
 
 /// Inverse of [`hat`]: the vector of the skew-symmetric part of `m`.
 pub fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(
-        0.5 * (m[(2, 1)] - m[(1, 2)]),
-        0.5 * (m[(0, 2)] - m[(2, 0)]),
-        0.5 * (m[(1, 0)] - m[(0, 1)]),
-    )
+    Vector3::new(0.5 * (m[(2, 1)] - m[(1, 2)]), 0.5 * (m[(0, 2)] - m[(2, 0)]), 0.5 * (m[(1, 0)] - m[(0, 1)]))
 }
 
 /// Exponential map: rotation vector (rad) to unit quaternion.
@@ -33,11 +29,7 @@ pub fn exp_quat(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
     let theta = phi.norm();
     let half = 0.5 * theta;
     // sin(theta/2)/theta, series below the threshold so phi = 0 gives the identity exactly
-    let k = if theta < SMALL_ANGLE_RAD {
-        0.5 - theta * theta / 48.0
-    } else {
-        half.sin() / theta
-    };
+    let k = if theta < SMALL_ANGLE_RAD { 0.5 - theta * theta / 48.0 } else { half.sin() / theta };
     UnitQuaternion::new_unchecked(Quaternion::new(half.cos(), k * phi.x, k * phi.y, k * phi.z))
 }
 
@@ -60,11 +52,7 @@ pub fn exp(phi: &Vector3<f64>) -> Rotation3<f64> {
 pub fn log_quat(q: &UnitQuaternion<f64>) -> Vector3<f64> {
     let q = q.quaternion();
     // q and -q are the same rotation; w >= 0 picks the angle in [0, pi]
-    let (w, v) = if q.w < 0.0 {
-        (-q.w, -q.imag())
-    } else {
-        (q.w, q.imag())
-    };
+    let (w, v) = if q.w < 0.0 { (-q.w, -q.imag()) } else { (q.w, q.imag()) };
     let s = v.norm();
     if s < SMALL_ANGLE_RAD {
         // 2 atan(s/w)/s = (2/w)(1 - s^2/(3 w^2) + ...)
@@ -102,11 +90,8 @@ pub fn right_jacobian(phi: &Vector3<f64>) -> Matrix3<f64> {
 pub fn left_jacobian_inv(phi: &Vector3<f64>) -> Matrix3<f64> {
     let t2 = phi.norm_squared();
     let t = t2.sqrt();
-    let c = if t < SMALL_ANGLE_RAD {
-        1.0 / 12.0 + t2 / 720.0
-    } else {
-        1.0 / t2 - (1.0 + t.cos()) / (2.0 * t * t.sin())
-    };
+    let c =
+        if t < SMALL_ANGLE_RAD { 1.0 / 12.0 + t2 / 720.0 } else { 1.0 / t2 - (1.0 + t.cos()) / (2.0 * t * t.sin()) };
     let k = hat(phi);
     Matrix3::identity() - k * 0.5 + k * k * c
 }

@@ -10,20 +10,12 @@ pub const MAD_TO_SIGMA: f64 = 1.482_602_218_505_602;
 
 /// Arithmetic mean; `None` for empty input.
 pub fn mean(x: &[f64]) -> Option<f64> {
-    if x.is_empty() {
-        None
-    } else {
-        Some(x.iter().sum::<f64>() / x.len() as f64)
-    }
+    if x.is_empty() { None } else { Some(x.iter().sum::<f64>() / x.len() as f64) }
 }
 
 /// Root mean square; `None` for empty input.
 pub fn rms(x: &[f64]) -> Option<f64> {
-    if x.is_empty() {
-        None
-    } else {
-        Some((x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt())
-    }
+    if x.is_empty() { None } else { Some((x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt()) }
 }
 
 /// Sample standard deviation (divisor `n - 1`); `None` for fewer than 2 values.
@@ -50,11 +42,7 @@ fn percentile_sorted(v: &[f64], p: f64) -> Option<f64> {
     let lo = pos.floor() as usize;
     let hi = pos.ceil() as usize;
     let f = pos - lo as f64;
-    Some(if lo == hi {
-        v[lo]
-    } else {
-        v[lo] * (1.0 - f) + v[hi] * f
-    })
+    Some(if lo == hi { v[lo] } else { v[lo] * (1.0 - f) + v[hi] * f })
 }
 
 /// Median (average of the two middle values for even counts); NaN entries are skipped.
@@ -71,11 +59,7 @@ pub fn percentile(x: &[f64], p: f64) -> Option<f64> {
 /// Median absolute deviation from the median (raw; multiply by [`MAD_TO_SIGMA`] for a sigma).
 pub fn mad(x: &[f64]) -> Option<f64> {
     let m = median(x)?;
-    let dev: Vec<f64> = x
-        .iter()
-        .filter(|v| !v.is_nan())
-        .map(|v| (v - m).abs())
-        .collect();
+    let dev: Vec<f64> = x.iter().filter(|v| !v.is_nan()).map(|v| (v - m).abs()).collect();
     median(&dev)
 }
 
@@ -128,12 +112,8 @@ pub fn normal_quantile(p: f64) -> f64 {
         4.374_664_141_464_968,
         2.938_163_982_698_783,
     ];
-    const D: [f64; 4] = [
-        7.784_695_709_041_462e-3,
-        3.224_671_290_700_398e-1,
-        2.445_134_137_142_996,
-        3.754_408_661_907_416,
-    ];
+    const D: [f64; 4] =
+        [7.784_695_709_041_462e-3, 3.224_671_290_700_398e-1, 2.445_134_137_142_996, 3.754_408_661_907_416];
     const P_LOW: f64 = 0.02425;
     if p < P_LOW {
         let q = (-2.0 * p.ln()).sqrt();

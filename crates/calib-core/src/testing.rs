@@ -47,23 +47,11 @@ where
 /// Compare two Jacobians entry by entry. `scale_floor` keeps the relative error of entries that
 /// are ~0 in both from exploding (use the typical magnitude of the Jacobian, e.g. 1e-6).
 /// Mismatched shapes give infinite errors.
-pub fn check_jacobian(
-    analytic: &DMatrix<f64>,
-    numeric: &DMatrix<f64>,
-    scale_floor: f64,
-) -> JacobianCheck {
+pub fn check_jacobian(analytic: &DMatrix<f64>, numeric: &DMatrix<f64>, scale_floor: f64) -> JacobianCheck {
     if analytic.shape() != numeric.shape() {
-        return JacobianCheck {
-            max_abs_error: f64::INFINITY,
-            max_rel_error: f64::INFINITY,
-            worst_entry: (0, 0),
-        };
+        return JacobianCheck { max_abs_error: f64::INFINITY, max_rel_error: f64::INFINITY, worst_entry: (0, 0) };
     }
-    let mut out = JacobianCheck {
-        max_abs_error: 0.0,
-        max_rel_error: 0.0,
-        worst_entry: (0, 0),
-    };
+    let mut out = JacobianCheck { max_abs_error: 0.0, max_rel_error: 0.0, worst_entry: (0, 0) };
     for c in 0..analytic.ncols() {
         for r in 0..analytic.nrows() {
             let (a, n) = (analytic[(r, c)], numeric[(r, c)]);
@@ -102,8 +90,7 @@ mod tests {
     fn numeric_matches_known_and_checker_flags_errors() {
         let f = |x: &DVector<f64>| DVector::from_vec(vec![x[0] * x[1], x[0].sin(), x[1].powi(3)]);
         let x: DVector<f64> = DVector::from_vec(vec![0.7, -1.2]);
-        let analytic =
-            DMatrix::from_row_slice(3, 2, &[x[1], x[0], x[0].cos(), 0.0, 0.0, 3.0 * x[1] * x[1]]);
+        let analytic = DMatrix::from_row_slice(3, 2, &[x[1], x[0], x[0].cos(), 0.0, 0.0, 3.0 * x[1] * x[1]]);
         let num = numeric_jacobian(f, &x, DEFAULT_STEP);
         let ok = check_jacobian(&analytic, &num, 1e-6);
         assert!(ok.passes(1e-8, 1e-8), "{ok:?}");

@@ -209,7 +209,7 @@ pub fn detect_sets(
     cfg: &DetectionConfig,
 ) -> Vec<Candidate> {
     let mut out = Vec::new();
-    let (Some(first), Some(last)) = (accel.first(), accel.last()) else {
+    let Some(first) = accel.first() else {
         return out;
     };
     let min_window = 3usize;
@@ -220,11 +220,17 @@ pub fn detect_sets(
             out.push(finish(accel, mag, t0, t1, cfg));
         }
     };
-    let n_windows = ((last.t_s - first.t_s) / cfg.window_s).floor() as usize + 1;
-    // two-pointer sweeps keep the whole pass O(N)
+    // two-pointer sweeps keep the whole pass O(N); windows without accelerometer samples are
+    // skipped (a time jump cannot make the loop long) and close the open set
     let (mut ia, mut im, mut ig) = (0usize, 0usize, 0usize);
-    for w in 0..n_windows {
-        let t0 = first.t_s + w as f64 * cfg.window_s;
+    let mut prev_w: Option<f64> = None;
+    while ia < accel.len() {
+        let w = ((accel[ia].t_s - first.t_s) / cfg.window_s).floor();
+        if prev_w.is_some_and(|p| w != p + 1.0) {
+            close(&mut run, &mut out);
+        }
+        prev_w = Some(w);
+        let t0 = first.t_s + w * cfg.window_s;
         let t1 = t0 + cfg.window_s;
         let a0 = ia;
         while ia < accel.len() && accel[ia].t_s < t1 {
@@ -330,6 +336,23 @@ mod tests {
         let c = detect_sets(&tv(&rec.accel), &tv(&rec.mag), &[], &DetectionConfig::default());
         assert!(c.iter().all(|c| c.outcome.is_err()));
         assert!(c.iter().any(|c| matches!(c.outcome, Err(SetRejection::TooShort { .. }))));
+    }
+
+    #[test]
+    fn time_jumps_do_not_stall_and_split_sets() {
+        let rec = generate_recording(&ImuScenario::benign(4, 300), 3);
+        let mut a = tv(&rec.accel);
+        let mut m = tv(&rec.mag);
+        // a jump of 1e12 s in the middle of the second hold
+        let (h0, h1) = rec.truth.holds_s[1];
+        let cut = 0.5 * (h0 + h1);
+        for s in a.iter_mut().chain(m.iter_mut()).filter(|s| s.t_s >= cut) {
+            s.t_s += 1e12;
+        }
+        let c = detect_sets(&a, &m, &[], &DetectionConfig::default());
+        let sets = c.iter().filter(|c| c.outcome.is_ok()).count();
+        // holds 0, 2, 3 intact; hold 1 split into two halves of 1.5 s: each >= 1 s survives
+        assert!((4..=5).contains(&sets), "{c:?}");
     }
 
     #[test]

@@ -5,7 +5,9 @@
 //! [`Calibrator::new`] with a [`Config`], [`Calibrator::push`] every sample
 //! ([`Observation::accel`], [`Observation::mag`], optional [`Observation::gyro`], each with its
 //! own rate and timestamps), [`Calibrator::progress`] for coverage / readiness, and
-//! [`Calibrator::solve`] for a [`Report`]. Already-reduced sets can be given with
+//! [`Calibrator::solve`] for a [`Report`]. The default [`DetectionConfig`] wants truly still
+//! poses (a sensor resting on a surface); [`DetectionConfig::hand_held`] accepts the tremor of
+//! poses held by hand (quasi-static sets). Already-reduced sets can be given with
 //! [`Calibrator::push_set`]. [`Estimate::correct_accel`] / [`Estimate::correct_mag`] apply a result.
 //!
 //! # Units and conventions
@@ -945,7 +947,8 @@ impl Calibrator {
         c
     }
 
-    /// Coverage and readiness. Re-runs the detector over the stored samples (O(samples)).
+    /// Coverage and readiness. Re-runs the detector over the stored samples (O(samples): about
+    /// 45 ms per 10^6 samples on one core), so call it at a few Hz, not per sample.
     pub fn progress(&self) -> Progress {
         let cands = self.candidates();
         let sets: Vec<SetStats> = cands.iter().filter_map(|c| c.outcome.as_ref().ok().cloned()).collect();

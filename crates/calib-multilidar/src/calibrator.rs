@@ -129,7 +129,8 @@ impl Default for Config {
     }
 }
 
-/// Coarse to fine: translation-only EM, full EM with a short refinement, the point-to-plane
+/// Coarse to fine: translation-only EM twice (broad, then 0.3 m), full EM with a short
+/// refinement, the point-to-plane
 /// refinement, and again (the last preceded by the sensor-level refinement).
 fn default_rounds() -> Vec<RegistrationConfig> {
     let base = RegistrationConfig::default();
@@ -139,6 +140,14 @@ fn default_rounds() -> Vec<RegistrationConfig> {
             iterations_isotropic: 30,
             iterations_refine: 0,
             max_points_per_view: 150,
+            ..base.clone()
+        },
+        RegistrationConfig {
+            translation_only: true,
+            sigma0_m: 0.3,
+            iterations_isotropic: 20,
+            iterations_refine: 0,
+            max_points_per_view: 200,
             ..base.clone()
         },
         RegistrationConfig {
@@ -948,7 +957,6 @@ impl Calibrator {
         let min_views = 2;
         let mut last = None;
         for (round, rc) in self.cfg.registration_rounds.iter().enumerate() {
-            let t_dbg = std::time::Instant::now();
             let mut reg_cfg = rc.clone();
             if round == 0 {
                 reg_cfg.sigma0_m = reg_cfg.sigma0_m.max(expected_m.min(MAX_COARSE_SIGMA_M));
@@ -1040,7 +1048,6 @@ impl Calibrator {
                 solve_cfg.solve_relative = false;
             }
             let out = solve_two_stage(&inputs, &current, &corners, prior_std, &solve_cfg)?;
-            eprintln!("DEBUG round {round} {:.2}s pts {} sigma0 {} pair rms {:.4} -> {:.4}, reg median {med:.4}", t_dbg.elapsed().as_secs_f64(), views.iter().map(Vec::len).sum::<usize>(), reg_cfg.sigma0_m, out.rms_initial_m, out.rms_final_m);
             current = out.vehicle_from_lidar.clone();
             last = Some((out, u, med, per_sensor.iter().map(Vec::len).collect::<Vec<_>>()));
         }

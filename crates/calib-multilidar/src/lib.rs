@@ -30,6 +30,14 @@
 //! value and reports them in [`Observability`]. [`Progress`] asks for a curve until the heading
 //! has changed by `ready_min_heading_change_rad`.
 //!
+//! Pipeline of `solve` (motion mode): UKF + RTS smoother over all motion input, poses SLERPed to
+//! every sweep (and every point when per-point times are given); target box (configured or
+//! automatic); per round of `Config::registration_rounds` (coarse to fine): world clouds with
+//! the current extrinsics, target extraction, joint registration, two-stage solve, update. Before
+//! the last round a sensor-level point-to-plane refinement ([`refine`](crate) module, private)
+//! refines the sensor-to-sensor errors with every view of a sensor moving rigidly with its
+//! extrinsic; the last round's solve then only estimates the common error.
+//!
 //! Covariances are Gauss-Newton covariances scaled by the residual variance; the pair residuals
 //! share views, so the naive pair covariance is multiplied by `M/2` (`M` views), which makes it
 //! that of the equivalent per-view least-squares problem.

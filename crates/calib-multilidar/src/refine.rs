@@ -21,6 +21,11 @@ pub(crate) struct SensorView {
     pub(crate) world_pts: Vec<Vector3<f64>>,
 }
 
+/// Point-to-plane gate of the first iteration (m), shrinking by `GATE_SHRINK` per iteration
+/// down to the registration's own gate.
+const INITIAL_GATE_M: f64 = 0.6;
+/// Per-iteration shrink factor of the gate.
+const GATE_SHRINK: f64 = 0.7;
 /// Damping relative to the mean Hessian diagonal.
 const DAMPING: f64 = 1e-4;
 
@@ -35,7 +40,10 @@ pub(crate) fn refine_relative(
 ) -> Vec<Isometry3<f64>> {
     let mut corr = vec![Isometry3::identity(); n_sensors];
     let st2 = cfg.centre_spacing_m.powi(2);
-    for _ in 0..iterations {
+    for it in 0..iterations {
+        // Wide gate first so a sensor still off by decimetres is pulled in, then the fine one.
+        let gate_floor = INITIAL_GATE_M * GATE_SHRINK.powi(it as i32);
+        let huber = cfg.huber_m.max(gate_floor / PLANE_GATE_SIGMAS);
         let moved: Vec<Vec<Vector3<f64>>> = views
             .iter()
             .map(|v| {
@@ -49,7 +57,7 @@ pub(crate) fn refine_relative(
             break;
         }
         let sx: Vec<Vector3<f64>> = surfels.iter().map(|s| s.x).collect();
-        let grid = Grid::new(&sx, cfg.centre_spacing_m);
+        let grid = Grid::new(&sx, cfg.centre_spacing_m.max(0.5 * gate_floor));
         let mut h = vec![Matrix6::<f64>::zeros(); n_sensors];
         let mut g = vec![Vector6::<f64>::zeros(); n_sensors];
         for (v, pts) in views.iter().zip(&moved) {
@@ -71,10 +79,10 @@ pub(crate) fn refine_relative(
                 let Some((_, k)) = best else { continue };
                 let s = &surfels[k];
                 let r = s.n.dot(&(q - s.x));
-                if r.abs() > PLANE_GATE_SIGMAS * s.sigma_n.max(cfg.huber_m) {
+                if r.abs() > PLANE_GATE_SIGMAS * s.sigma_n.max(huber) {
                     continue;
                 }
-                let hub = if r.abs() <= cfg.huber_m { 1.0 } else { cfg.huber_m / r.abs() };
+                let hub = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
                 let w = hub / (s.sigma_n * s.sigma_n);
                 // Vehicle-frame point and normal.
                 let u = v.world_from_vehicle.inverse_transform_point(&(*q).into()).coords;

@@ -1,22 +1,25 @@
 //! Joint registration of many point sets to one Gaussian mixture (JRMPC, Evangelidis & Horaud),
 //! with the fixes of the spec (section B.10): the initial variance is matched to the expected
 //! misregistration instead of the bounding box, the centres come from the data (a voxel grid of
-//! all views), and after the isotropic EM a refinement stage fits surface-aligned anisotropic
-//! covariances and moves the views by a robust point-to-plane M-step against the planar
-//! components only. The point-to-plane step has no tangential pull, so a registration started at
-//! the truth stays there (the isotropic EM alone drifts by ~1 degree on sparse partial views).
+//! all views), an optional translation-only M-step serves as a coarse stage, and a refinement
+//! stage replaces the isotropic components by surface-aligned ones: surfels (robust local plane
+//! fits of the aligned union, planar voxels only) and a robust point-to-plane M-step per view.
+//! The point-to-plane step has no tangential pull, so a registration started at the truth stays
+//! there (the isotropic EM alone drifts by ~1 degree on sparse partial views; the test
+//! `registration_started_at_truth_does_not_drift` checks both).
 //!
 //! Each view `j` gets `model_from_world_j` (R_j, t_j) mapping its world-frame cloud into the
-//! common mixture frame. The gauge (a transform common to all views) is fixed by holding the mean
+//! common frame. The gauge (a transform common to all views) is fixed by holding the mean
 //! correction at identity (rotation about the centroid of all points).
 //!
-//! E-step, for point `i` of view `j` and component `k`:
-//! `a_ijk = p_k |L_k|^(1/2) exp(-1/2 d^T L_k d) / (sum_k' (...) + beta)`, `d = R_j v_ij + t_j - x_k`,
-//! `L_k` the component precision (isotropic `Q_k I` in the first stage), `beta` the uniform
-//! outlier class (`gamma/(1+gamma) (2 pi)^(3/2) / volume`).
-//! M-step (isotropic): weighted Procrustes per view; `x_k`, `Q_k`, `p_k` as in JRMPC.
-//! M-step (refinement): per view Gauss-Newton on
-//! `sum_ik a_ijk huber(n_k . (R_j v_ij + t_j - x_k)) / sigma_n,k^2` over planar components.
+//! E-step (isotropic), for point `i` of view `j` and component `k`:
+//! `a_ijk = p_k Q_k^(3/2) exp(-Q_k |d|^2 / 2) / (sum_k' (...) + beta)`, `d = R_j v_ij + t_j - x_k`,
+//! `beta` the uniform outlier class (`gamma/(1+gamma) (2 pi)^(3/2) / volume`).
+//! M-step (isotropic): weighted Procrustes per view (or the weighted mean shift); `x_k`, `Q_k`,
+//! `p_k` as in JRMPC.
+//! Refinement: each point goes to the surfel `k` minimising
+//! `(n_k.d)^2/sigma_n,k^2 + |d_tangential|^2/spacing^2` and, if `|n_k.d| < 3 max(sigma_n,k, huber)`,
+//! contributes `huber(n_k . (R_j v_ij + t_j - x_k)) / sigma_n,k^2`; Gauss-Newton per view.
 
 use crate::Error;
 use crate::mathx::{Grid, iso_from_vec, vec_from_iso, voxel_downsample};

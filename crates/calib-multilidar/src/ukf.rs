@@ -296,7 +296,7 @@ impl Trajectory {
 }
 
 /// Chi-square quantile for `dof` degrees of freedom and upper tail probability `p`
-/// (Wilson-Hilferty approximation, accurate to about 1 % in this range).
+/// (exact for 1 and 2, Wilson-Hilferty above, within about 2 % here).
 fn chi2_quantile(dof: usize, p: f64) -> f64 {
     let k = dof.max(1) as f64;
     // Normal upper quantile by the Acklam-free rational approximation of Abramowitz-Stegun 26.2.23.
@@ -305,8 +305,15 @@ fn chi2_quantile(dof: usize, p: f64) -> f64 {
     let z = tt
         - (2.515517 + 0.802853 * tt + 0.010328 * tt * tt)
             / (1.0 + 1.432788 * tt + 0.189269 * tt * tt + 0.001308 * tt.powi(3));
-    let a = 2.0 / (9.0 * k);
-    k * (1.0 - a + z * a.sqrt()).powi(3)
+    match dof {
+        // Exact: chi2(1) is a squared normal, chi2(2) an exponential.
+        0 | 1 => z * z,
+        2 => -2.0 * pp.ln(),
+        _ => {
+            let a = 2.0 / (9.0 * k);
+            k * (1.0 - a + z * a.sqrt()).powi(3)
+        }
+    }
 }
 
 /// Initial state guess: the caller's (from the first pose-like measurements).
@@ -525,9 +532,11 @@ mod tests {
     #[test]
     fn chi2_quantiles_close_to_tables() {
         // Tables: chi2(0.9999; 1) = 15.14, (0.9999; 3) = 21.11, (0.99; 2) = 9.21.
-        assert!((chi2_quantile(1, 1e-4) - 15.14).abs() < 0.6);
+        // The normal quantile approximation is good to ~5e-4 in z.
+        assert!((chi2_quantile(1, 1e-4) - 15.14).abs() < 0.05);
+        assert!((chi2_quantile(2, 1e-2) - 9.21).abs() < 0.01);
         assert!((chi2_quantile(3, 1e-4) - 21.11).abs() < 0.4);
-        assert!((chi2_quantile(2, 1e-2) - 9.21).abs() < 0.2);
+        assert!((chi2_quantile(6, 1e-4) - 27.86).abs() < 0.5);
     }
 
     #[test]

@@ -473,7 +473,29 @@ impl Calibrator {
     /// Solve. `Err` only without views.
     pub fn solve(&self) -> Result<Report, Error> {
         let (w, h) = self.image.ok_or(Error::NoViews)?;
-        solve_views(&self.cfg, &self.views, w, h, None)
+        solve_views(&self.cfg, &self.views, w, h, None, None, self.cfg.max_iterations)
+    }
+}
+
+/// Gaussian prior on (ℓ = log f, k): mean and information.
+pub(crate) type IntrinsicsPrior = ([f64; 2], [[f64; 2]; 2]);
+
+/// Product of two Gaussian priors on (ℓ, k) (informations add; the mean is the
+/// information-weighted mean, computed per block so a zero-information k is fine).
+pub(crate) fn merge_priors(a: Option<IntrinsicsPrior>, b: Option<IntrinsicsPrior>) -> Option<IntrinsicsPrior> {
+    match (a, b) {
+        (None, x) | (x, None) => x,
+        (Some((ma, ia)), Some((mb, ib))) => {
+            let info = nalgebra::Matrix2::new(ia[0][0] + ib[0][0], ia[0][1] + ib[0][1], ia[1][0] + ib[1][0], ia[1][1] + ib[1][1]);
+            let rhs = nalgebra::Matrix2::new(ia[0][0], ia[0][1], ia[1][0], ia[1][1]) * Vector2::new(ma[0], ma[1])
+                + nalgebra::Matrix2::new(ib[0][0], ib[0][1], ib[1][0], ib[1][1]) * Vector2::new(mb[0], mb[1]);
+            let mean = if info[(1, 1)] > 0.0 {
+                info.try_inverse().map_or(Vector2::new(ma[0], ma[1]), |i| i * rhs)
+            } else {
+                Vector2::new(rhs[0] / info[(0, 0)].max(1e-300), 0.0)
+            };
+            Some(([mean[0], mean[1]], [[info[(0, 0)], info[(0, 1)]], [info[(1, 0)], info[(1, 1)]]]))
+        }
     }
 }
 
@@ -537,13 +559,24 @@ fn init_candidates(cfg: &Config, st: &Settings, views: &[View], w: u32, h: u32) 
 
 /// Iterations spent on each start of a multi-start before picking the best.
 const MULTI_START_ITERATIONS: usize = 4;
+/// Pixels per view (about) used to compare the starts of a multi-start.
+const MULTI_START_PIXELS: usize = 1200;
 
 /// Solve over prepared views, optionally from a given start.
-pub(crate) fn solve_views(cfg: &Config, views: &[View], w: u32, h: u32, start: Option<State>) -> Result<Report, Error> {
+pub(crate) fn solve_views(
+    cfg: &Config,
+    views: &[View],
+    w: u32,
+    h: u32,
+    start: Option<State>,
+    extra_prior: Option<IntrinsicsPrior>,
+    max_iterations: usize,
+) -> Result<Report, Error> {
     if views.is_empty() {
         return Err(Error::NoViews);
     }
-    let st = settings(cfg, h);
+    let mut st = settings(cfg, h);
+    st.intrinsics_prior = merge_priors(st.intrinsics_prior, extra_prior);
     let (name, s0) = match start {
         Some(s) => ("given", s),
         None => {
@@ -551,9 +584,18 @@ pub(crate) fn solve_views(cfg: &Config, views: &[View], w: u32, h: u32, start: O
             if cands.len() == 1 {
                 cands.into_iter().next().map(|(n, s)| (n, s)).ok_or(Error::NoViews)?
             } else {
+                // Starts are compared on a strided subsample of each view (cheap, and the
+                // ranking of basins does not need every pixel).
+                let sub: Vec<View> = views
+                    .iter()
+                    .map(|v| {
+                        let stride = (v.px.len() / MULTI_START_PIXELS).max(1);
+                        View { px: v.px.iter().step_by(stride).copied().collect(), ..v.clone() }
+                    })
+                    .collect();
                 let mut best: Option<(&'static str, State, f64)> = None;
                 for (n, s) in cands {
-                    let (s, c, _, _) = st.lm(views, s, MULTI_START_ITERATIONS, false);
+                    let (s, c, _, _) = st.lm(&sub, s, MULTI_START_ITERATIONS, false);
                     if best.as_ref().is_none_or(|b| c < b.2) {
                         best = Some((n, s, c));
                     }
@@ -563,11 +605,10 @@ pub(crate) fn solve_views(cfg: &Config, views: &[View], w: u32, h: u32, start: O
         }
     };
     let initial_cost = st.cost(views, &s0);
-    let (mut s, mut final_cost, mut iterations, mut termination) = st.lm(views, s0, cfg.max_iterations, false);
-    let mut st = st;
+    let (mut s, mut final_cost, mut iterations, mut termination) = st.lm(views, s0, max_iterations, false);
     if let Some(loss) = cfg.refine_loss {
         st.loss = loss;
-        let (s2, c2, it2, t2) = st.lm(views, s, cfg.max_iterations, false);
+        let (s2, c2, it2, t2) = st.lm(views, s, max_iterations, false);
         (s, final_cost, termination) = (s2, c2, t2);
         iterations += it2;
     }
@@ -714,7 +755,7 @@ fn residual_stats(st: &Settings, views: &[View], s: &State) -> ResidualStats {
     let (mut uin, mut lin) = (0usize, 0usize);
     let inv_f = (-s.l).exp();
     for (v, u) in views.iter().zip(&s.ups) {
-        let fr = model::UpFrame { u: *u, b: sphere::tangent_basis(u) };
+        let fr = model::UpFrame::new(*u, &sphere::tangent_basis(u));
         for p in &v.px {
             let Some(e) = model::eval_pixel(st.model, p.dx as f64 * inv_f, p.dy as f64 * inv_f, s.k, &fr, false) else { continue };
             if p.c_up > 0.0 {

@@ -50,7 +50,17 @@ impl FieldModel {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct UpFrame {
     pub u: Vector3<f64>,
-    pub b: Matrix3x2<f64>,
+    /// Columns of the tangent basis B(u).
+    pub bc: [[f64; 3]; 2],
+}
+
+impl UpFrame {
+    pub fn new(u: Vector3<f64>, b: &Matrix3x2<f64>) -> Self {
+        Self {
+            u,
+            bc: [[b[(0, 0)], b[(1, 0)], b[(2, 0)]], [b[(0, 1)], b[(1, 1)], b[(2, 1)]]],
+        }
+    }
 }
 
 /// Model field at one pixel; Jacobian columns are (δ1, δ2, ℓ, k).
@@ -82,7 +92,7 @@ fn dot3(a: &[f64; 3], b: &Vector3<f64>) -> f64 {
 /// Evaluate the field at normalised offset `(x, y) = (p − c)/f`. `jac = false` skips the
 /// Jacobians. `None` where the pixel is outside the model's domain or the up vector is
 /// undefined.
-#[inline]
+#[inline(always)]
 pub(crate) fn eval_pixel(
     model: FieldModel,
     x: f64,
@@ -142,7 +152,7 @@ pub(crate) fn eval_pixel(
                     [d[1][0], d[1][1], -(d[1][0] * mx + d[1][1] * my)],
                 ];
                 for c in 0..2 {
-                    let bc = fr.b.column(c);
+                    let bc = &fr.bc[c];
                     for (row, ar) in a.iter().enumerate() {
                         dv[row][c] = ar[0] * bc[0] + ar[1] * bc[1] + ar[2] * bc[2];
                     }
@@ -196,7 +206,7 @@ pub(crate) fn eval_pixel(
                     [g * x * y, 1.0 + g * y * y, -y / q],
                 ];
                 for c in 0..2 {
-                    let bc = fr.b.column(c);
+                    let bc = &fr.bc[c];
                     for (row, ar) in a.iter().enumerate() {
                         dv[row][c] = ar[0] * bc[0] + ar[1] * bc[1] + ar[2] * bc[2];
                     }
@@ -237,7 +247,7 @@ pub(crate) fn eval_pixel(
                     [-b[1] * xi * b[0], den - b[1] * xi * b[1], -b[1] * (xi * b[2] + 1.0)],
                 ];
                 for c in 0..2 {
-                    let bc = fr.b.column(c);
+                    let bc = &fr.bc[c];
                     for (row, ar) in a.iter().enumerate() {
                         dv[row][c] = ar[0] * bc[0] + ar[1] * bc[1] + ar[2] * bc[2];
                     }
@@ -290,10 +300,7 @@ mod tests {
     use nalgebra::{Vector2, Vector3};
 
     fn frame(u: Vector3<f64>) -> UpFrame {
-        UpFrame {
-            u,
-            b: tangent_basis(&u),
-        }
+        UpFrame::new(u, &tangent_basis(&u))
     }
 
     fn eval_at(model: FieldModel, px: (f64, f64), c: (f64, f64), l: f64, k: f64, u: Vector3<f64>) -> Option<PixelField> {

@@ -61,6 +61,17 @@ pub enum Termination {
 }
 
 
+/// Model of a const-generic tag (lets the compiler drop the other models' branches).
+#[inline(always)]
+const fn model_of<const M: u8>() -> FieldModel {
+    match M {
+        0 => FieldModel::Pinhole,
+        1 => FieldModel::SimpleRadial,
+        2 => FieldModel::Division,
+        _ => FieldModel::Ucm,
+    }
+}
+
 /// Second derivative of the robust loss (calib-core's `RobustLoss` has `rho` and `weight`
 /// only; candidate to move there).
 #[inline]
@@ -101,17 +112,17 @@ impl Settings {
 
     /// Linearise (or, with `jac = false`, only cost) one view.
     pub fn lin_view(&self, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool, meat: bool) -> ViewLin {
-        match self.p() {
-            1 => self.lin_view_n::<3>(v, u, l, k, jac, meat),
-            _ => self.lin_view_n::<4>(v, u, l, k, jac, meat),
+        match self.model {
+            FieldModel::Pinhole => self.lin_view_n::<3, 0>(v, u, l, k, jac, meat),
+            FieldModel::SimpleRadial => self.lin_view_n::<4, 1>(v, u, l, k, jac, meat),
+            FieldModel::Division => self.lin_view_n::<4, 2>(v, u, l, k, jac, meat),
+            FieldModel::Ucm => self.lin_view_n::<4, 3>(v, u, l, k, jac, meat),
         }
     }
 
-    fn lin_view_n<const N: usize>(&self, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool, meat: bool) -> ViewLin {
-        let fr = UpFrame {
-            u: *u,
-            b: tangent_basis(u),
-        };
+    fn lin_view_n<const N: usize, const M: u8>(&self, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool, meat: bool) -> ViewLin {
+        let b = tangent_basis(u);
+        let fr = UpFrame::new(*u, &b);
         let inv_f = (-l).exp();
         let (iu2, il2) = (1.0 / (self.sigma_up * self.sigma_up), 1.0 / (self.sigma_lat * self.sigma_lat));
         let loss = self.loss;
@@ -123,7 +134,7 @@ impl Settings {
         for p in &v.px {
             let x = p.dx as f64 * inv_f;
             let y = p.dy as f64 * inv_f;
-            let Some(e) = eval_pixel(self.model, x, y, k, &fr, jac) else {
+            let Some(e) = eval_pixel(model_of::<M>(), x, y, k, &fr, jac) else {
                 if self.use_up {
                     out.cost += p.c_up as f64 * out_up;
                 }
@@ -189,7 +200,7 @@ impl Settings {
         }
         if let Some((up0, info)) = v.up_prior {
             // Residual Bᵀ(u0 − u) with unit Jacobian in the tangent chart.
-            let r = fr.b.transpose() * (up0 - u);
+            let r = b.transpose() * (up0 - u);
             // Far from the prior (> 90°) the tangent residual shrinks; use the chord instead.
             let chord = (up0 - u).norm_squared();
             out.cost += info * chord.max(r.norm_squared());
@@ -315,6 +326,8 @@ impl Settings {
     }
 
     /// Accept/reject Marquardt from `s0`. Returns (state, cost, iterations, termination).
+    /// The candidate is linearised together with its cost (one pass over the pixels per
+    /// iteration; a rejected step wastes its Jacobians, accepted ones are the rule).
     pub fn lm(&self, views: &[View], s0: State, max_iterations: usize, fixed_intrinsics: bool) -> (State, f64, usize, Termination) {
         let mut s = s0;
         let (mut cost, mut lins) = self.build(views, &s, false);
@@ -332,12 +345,13 @@ impl Settings {
                 continue;
             };
             let cand = self.apply(&s, &dg, dc);
-            let new = self.cost(views, &cand);
+            let (new, new_lins) = self.build(views, &cand, false);
             if new.is_finite() && new < cost {
                 let rel = (cost - new) / cost.max(1e-300);
                 let step2: f64 = dg.iter().map(|d| d.norm_squared()).sum::<f64>() + dc[0] * dc[0] + dc[1] * dc[1];
                 s = cand;
                 cost = new;
+                lins = new_lins;
                 lam = (lam / 10.0).max(1e-7);
                 if rel < self.cost_tolerance {
                     term = Termination::CostConverged;
@@ -347,7 +361,6 @@ impl Settings {
                     term = Termination::StepConverged;
                     break;
                 }
-                (cost, lins) = self.build(views, &s, false);
             } else {
                 lam *= 10.0;
                 if lam > 1e7 {

@@ -221,7 +221,7 @@ mod tests {
     #[test]
     fn dates() {
         assert_eq!(civil_from_days(0), (1970, 1, 1));
-        assert_eq!(civil_from_days(20_436), (2025, 12, 15));
+        assert_eq!(civil_from_days(20_436), (2025, 12, 14)); // `date -u -d @$((20436*86400))`
         assert_eq!(format_time(1_765_000_000_000_000_001), "Dec 06 2025 05:46:40.000000001 (1765000000.000000001)");
     }
 

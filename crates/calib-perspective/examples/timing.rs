@@ -1,0 +1,57 @@
+//! CPU-time (not wall-time) measurement of one LM iteration, for loaded machines where
+//! criterion's wall-clock figures are inflated by other processes.
+//!
+//! `cargo run --release -p calib-perspective --example timing -- [views] [iterations] [division]`
+use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
+use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// User + system CPU seconds of this process (Linux /proc, 100 Hz ticks).
+fn cpu_seconds() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = s.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let t = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (t(11) + t(12)) / 100.0
+}
+
+fn main() {
+    let mut a = std::env::args().skip(1);
+    let n: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(16);
+    let iters: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let division = a.next().as_deref() == Some("division");
+    let (kind, model) = if division { (FieldCameraKind::Division, FieldModel::Division) } else { (FieldCameraKind::Pinhole, FieldModel::Pinhole) };
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    let sc = random_scene(kind, n, 640, 480, &mut rng);
+    let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
+    let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap();
+    for f in sc.fields(160, 120, &noise, &mut rng) {
+        cal.push(&FieldObservation {
+            stamp_ns: 0,
+            image_width: 640,
+            image_height: 480,
+            fields: PerspectiveFields { width: f.width, height: f.height, up: f.up, latitude: f.latitude, up_confidence: f.up_confidence, latitude_confidence: f.latitude_confidence },
+            gravity_prior: None,
+            effective_samples: None,
+        })
+        .unwrap();
+    }
+    let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
+    let mut acc = 0.0;
+    for _ in 0..iters {
+        acc += cal.lm_iteration().unwrap();
+    }
+    let (cpu, wall) = (cpu_seconds() - c0, t0.elapsed().as_secs_f64());
+    let px = (n * 160 * 120) as f64;
+    println!(
+        "{} N={n}: one LM iteration {:.2} ms CPU ({:.2} ms wall), {:.1} ns CPU per pixel per iteration [{acc:.3e}]",
+        model.name(),
+        cpu / iters as f64 * 1e3,
+        wall / iters as f64 * 1e3,
+        cpu / iters as f64 / px * 1e9
+    );
+    let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
+    let r = cal.solve().unwrap();
+    println!("full solve: {:.1} ms CPU ({:.1} ms wall), {} iterations", (cpu_seconds() - c0) * 1e3, t0.elapsed().as_secs_f64() * 1e3, r.iterations);
+}

@@ -1,0 +1,114 @@
+//! Real data: SphereCalib example 3 (Toth et al., ICRA 2020; MIT licence), 8 scenes of a
+//! ~0.3 m ball seen by camera C1 (1280x1024) and a LiDAR (~19k points per scan).
+//! Data: /work/shared/data/spherecalib (see its SOURCE.txt). Skipped when the data is absent.
+//!
+//! No ground truth: the checks are the ones suggested by the data README: the LiDAR free
+//! radius is ~0.3 m, every projected LiDAR centre lands on the ball (small reprojection
+//! error), and the leave-one-scene-out spread is small.
+use std::path::Path;
+
+use calib_core::camera::Pinhole;
+use calib_sphere::{
+    Calibrator, Config, DetectorConfig, ExtrinsicConfig, Image, LidarConfig, Observation,
+    PixelFormat, Sweep,
+};
+use nalgebra::Vector3;
+
+const DIR: &str = "/work/shared/data/spherecalib/examples/example3";
+
+fn load_png(path: &Path) -> Image {
+    let img = image::open(path).unwrap().to_rgb8();
+    let (w, h) = img.dimensions();
+    Image::new(w as usize, h as usize, PixelFormat::Rgb8, img.into_raw()).unwrap()
+}
+
+fn load_xyz(path: &Path) -> Sweep {
+    let text = std::fs::read_to_string(path).unwrap();
+    let points = text
+        .lines()
+        .filter_map(|l| {
+            let v: Vec<f64> = l.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+            (v.len() >= 3).then(|| Vector3::new(v[0], v[1], v[2]))
+        })
+        .collect();
+    Sweep {
+        points,
+        ray_ids: None,
+    }
+}
+
+#[test]
+#[ignore = "reads /work/shared/data (8 real 1280x1024 scenes, ~10 s); run with --ignored"]
+fn spherecalib_example3_camera_c1() {
+    if !Path::new(DIR).exists() {
+        eprintln!("spherecalib data not found at {DIR}; skipped");
+        return;
+    }
+    // Intrinsics of C1 typed from input3C1.mat (fu, fv, u0, v0; MATLAB 1-based, so the
+    // 0-based principal point is u0 - 1, v0 - 1). No distortion is given.
+    let cam = Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap();
+    let radius = 0.3;
+    let cfg = Config {
+        radius_m: radius,
+        detector: DetectorConfig {
+            min_depth_m: 3.0,
+            max_depth_m: 12.0,
+            max_rms_px: 1.5,
+            inlier_px: 2.0,
+            ..DetectorConfig::default()
+        },
+        lidar: LidarConfig {
+            // This LiDAR looks along +y: no x half-space cut.
+            roi_min_x_m: None,
+            roi_max_range_m: 15.0,
+            inlier_m: 0.03,
+            ..LidarConfig::default()
+        },
+        extrinsic: ExtrinsicConfig::default(),
+        min_scenes_ready: 6,
+        min_quadrants_ready: 1,
+        min_depth_span_m: 0.0,
+        ..Config::default()
+    };
+    let mut cal = Calibrator::new(cfg, cam).unwrap();
+    for s in 1..=8 {
+        let img = load_png(&Path::new(DIR).join(format!("data2D/C1_S{s}.png")));
+        let sweep = load_xyz(&Path::new(DIR).join(format!("data3D/L1_S{s}.xyz")));
+        let r = cal.push(Observation::Scene {
+            stamp_s: s as f64,
+            image: img,
+            sweeps: vec![sweep],
+        });
+        eprintln!("scene {s}: {r:?}");
+        if let Some(sc) = cal.scenes().last() {
+            eprintln!(
+                "  image centre {:.1?} px depth {:.2} m rms {:.2} px cov {:.2}; lidar centre {:.3?} free r {:.3} m rms {:.1} mm",
+                sc.image.center_px, sc.image.center_cam_m.norm(), sc.image.rms_px, sc.image.coverage,
+                sc.lidar.center_m, sc.lidar.free_radius_m, sc.lidar.rms_m * 1e3
+            );
+        }
+    }
+    let p = cal.progress();
+    eprintln!("progress: {p:?}");
+    assert!(p.scenes_accepted >= 6, "{p:?}");
+    let rep = cal.solve().unwrap();
+    eprintln!(
+        "camera_from_lidar t = {:.4?} m, q = {:.5?}; reprojection RMS {:.2} px; std t {:.4?} m, std rot {:.4?} deg; LOO {:?}; mean free radius {:.3} m; used {} rejected {}",
+        rep.camera_from_lidar.translation.vector,
+        rep.camera_from_lidar.rotation.coords,
+        rep.reprojection_rms_px,
+        rep.std_translation_m,
+        rep.std_rotation_rad.map(f64::to_degrees),
+        rep.leave_one_out,
+        rep.mean_free_radius_m,
+        rep.used,
+        rep.rejected_by_solver,
+    );
+    for s in &rep.scenes {
+        eprintln!("  scene {} residual {:.2?} px rejected {:?}", s.index, s.residual_px, s.rejected);
+    }
+    // The ball is "around 0.3 m": the free-radius fits must agree within 3 cm.
+    assert!((rep.mean_free_radius_m - radius).abs() < 0.03);
+    // Projected LiDAR centres land on the ball (radius ~200 px): RMS well below 20 px.
+    assert!(rep.reprojection_rms_px < 20.0);
+}
