@@ -51,10 +51,7 @@ pub static TYPES: &[TypeInfo] = &[
     info!(g::PoseWithCovarianceStamped, "std_msgs/Header header\ngeometry_msgs/PoseWithCovariance pose\n"),
     info!(g::Quaternion, "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"),
     info!(g::Transform, "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"),
-    info!(
-        g::TransformStamped,
-        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n"
-    ),
+    info!(g::TransformStamped, "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n"),
     info!(g::Twist, "geometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"),
     info!(g::TwistWithCovariance, "geometry_msgs/Twist twist\nfloat64[36] covariance\n"),
     info!(g::Vector3, XYZ),
@@ -110,10 +107,7 @@ pub static TYPES: &[TypeInfo] = &[
         "uint8 INT8=1\nuint8 UINT8=2\nuint8 INT16=3\nuint8 UINT16=4\nuint8 INT32=5\nuint8 UINT32=6\n\
          uint8 FLOAT32=7\nuint8 FLOAT64=8\nstring name\nuint32 offset\nuint8 datatype\nuint32 count\n"
     ),
-    info!(
-        s::RegionOfInterest,
-        "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"
-    ),
+    info!(s::RegionOfInterest, "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"),
     info!(s::srv::SetCameraInfoRequest, "sensor_msgs/CameraInfo camera_info\n"),
     info!(s::srv::SetCameraInfoResponse, "bool success\nstring status_message\n"),
     info!(st::Header, "builtin_interfaces/Time stamp\nstring frame_id\n"),

@@ -50,7 +50,12 @@ fn cloud(i: u32) -> PointCloud2 {
         fields: ["x", "y", "z", "intensity"]
             .iter()
             .enumerate()
-            .map(|(k, n)| PointField { name: n.to_string(), offset: 4 * k as u32, datatype: PointField::FLOAT32, count: 1 })
+            .map(|(k, n)| PointField {
+                name: n.to_string(),
+                offset: 4 * k as u32,
+                datatype: PointField::FLOAT32,
+                count: 1,
+            })
             .collect(),
         is_bigendian: false,
         point_step: 16,
@@ -167,9 +172,9 @@ fn read_decode(path: &Path, kind: Kind) -> (u64, u64) {
 }
 
 fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("ARBICALIB_PYTHON").map(PathBuf::from).unwrap_or_else(|| {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python")
-    });
+    let p = std::env::var_os("ARBICALIB_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"));
     p.is_file().then_some(p)
 }
 

@@ -1,7 +1,7 @@
 //! Typed decode of a bag message by its schema name into the calib-msgs type of that name.
 use calib_msgs::{
-    arbicalib_msgs as a, builtin_interfaces as b, diagnostic_msgs as d, geometry_msgs as g, nav_msgs as n,
-    rosgraph_msgs as r, sensor_msgs as s, std_msgs as st, tf2_msgs as t, RosMessage,
+    RosMessage, arbicalib_msgs as a, builtin_interfaces as b, diagnostic_msgs as d, geometry_msgs as g, nav_msgs as n,
+    rosgraph_msgs as r, sensor_msgs as s, std_msgs as st, tf2_msgs as t,
 };
 
 use crate::error::BagError;

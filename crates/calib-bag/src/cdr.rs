@@ -139,7 +139,7 @@ impl Serializer<'_> {
     }
 }
 
-impl<'a> ser::Serializer for &'a mut Serializer<'_> {
+impl ser::Serializer for &mut Serializer<'_> {
     type Ok = ();
     type Error = CdrError;
     type SerializeSeq = Self;
@@ -549,7 +549,10 @@ mod tests {
 
     fn imu() -> Imu {
         Imu {
-            header: Header { stamp: calib_msgs::builtin_interfaces::Time { sec: 5, nanosec: 7 }, frame_id: "imu".into() },
+            header: Header {
+                stamp: calib_msgs::builtin_interfaces::Time { sec: 5, nanosec: 7 },
+                frame_id: "imu".into(),
+            },
             linear_acceleration: Vector3 { x: 0.1, y: -0.2, z: 9.81 },
             orientation_covariance: [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             ..Default::default()

@@ -149,7 +149,8 @@ impl Qos {
     /// Default publisher: reliable, volatile, keep last 10.
     pub const DEFAULT: Qos = Qos { reliability: Reliability::Reliable, durability: Durability::Volatile, depth: 10 };
     /// Latched results and /tf_static: reliable, transient local, keep last 1.
-    pub const LATCHED: Qos = Qos { reliability: Reliability::Reliable, durability: Durability::TransientLocal, depth: 1 };
+    pub const LATCHED: Qos =
+        Qos { reliability: Reliability::Reliable, durability: Durability::TransientLocal, depth: 1 };
 
     /// The rosbag2 v9 YAML of a one-element profile list (channel metadata
     /// `offered_qos_profiles`).

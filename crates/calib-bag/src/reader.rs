@@ -235,10 +235,10 @@ impl BagReader {
         }
         let mut best: Option<(usize, u64)> = None;
         for (i, f) in self.files.iter().enumerate() {
-            if let Some(e) = f.entries.get(f.pos) {
-                if best.is_none_or(|(_, t)| e.log_time < t) {
-                    best = Some((i, e.log_time));
-                }
+            if let Some(e) = f.entries.get(f.pos)
+                && best.is_none_or(|(_, t)| e.log_time < t)
+            {
+                best = Some((i, e.log_time));
             }
         }
         let (i, _) = best?;
@@ -273,12 +273,7 @@ impl BagReader {
             if f.offset >= f.file_len {
                 // A file without DataEnd/Footer: report it, the data before is already out.
                 f.done = true;
-                return Err(BagError::Truncated {
-                    path: f.path.clone(),
-                    offset: f.offset,
-                    needed: 9,
-                    available: 0,
-                });
+                return Err(BagError::Truncated { path: f.path.clone(), offset: f.offset, needed: 9, available: 0 });
             }
             let rec_offset = f.offset;
             let mut head = [0u8; 9];
@@ -432,7 +427,8 @@ fn handle_meta_record(
         }
         op::SCHEMA => {
             let parsed = (|| Some((r.u16()?, r.string()?, r.string()?, r.bytes32()?.to_vec())))();
-            let (id, name, enc, data) = parsed.ok_or_else(|| corrupt(&f.path, "schema", offset, "fields run past the record"))?;
+            let (id, name, enc, data) =
+                parsed.ok_or_else(|| corrupt(&f.path, "schema", offset, "fields run past the record"))?;
             f.schemas.insert(id, (name, enc, data));
         }
         op::CHANNEL => {
@@ -452,7 +448,8 @@ fn handle_meta_record(
         }
         op::METADATA => {
             let parsed = (|| Some((r.string()?, r.map()?)))();
-            let (name, map) = parsed.ok_or_else(|| corrupt(&f.path, "metadata", offset, "fields run past the record"))?;
+            let (name, map) =
+                parsed.ok_or_else(|| corrupt(&f.path, "metadata", offset, "fields run past the record"))?;
             mcap_metadata.push((name, map));
         }
         _ => {}
@@ -472,7 +469,12 @@ fn load_chunk(
     // records length u64, then the records.
     let mut fixed = [0u8; 32];
     if len < 40 {
-        return Err(corrupt(&f.path, "chunk", rec_offset, format!("record of {len} bytes is shorter than a chunk header")));
+        return Err(corrupt(
+            &f.path,
+            "chunk",
+            rec_offset,
+            format!("record of {len} bytes is shorter than a chunk header"),
+        ));
     }
     f.read_exact_at_cursor(&mut fixed, 32)?;
     let start = u64::from_le_bytes(fixed[0..8].try_into().unwrap_or_default());
@@ -491,10 +493,20 @@ fn load_chunk(
     let records_len = u64::from_le_bytes(l);
     let rest = len - 32 - comp_len - 8;
     if records_len > rest {
-        return Err(corrupt(&f.path, "chunk", rec_offset, format!("records length {records_len} exceeds the record ({rest})")));
+        return Err(corrupt(
+            &f.path,
+            "chunk",
+            rec_offset,
+            format!("records length {records_len} exceeds the record ({rest})"),
+        ));
     }
     if uncompressed_size > MAX_CHUNK_BYTES {
-        return Err(corrupt(&f.path, "chunk", rec_offset, format!("uncompressed size {uncompressed_size} above the limit {MAX_CHUNK_BYTES}")));
+        return Err(corrupt(
+            &f.path,
+            "chunk",
+            rec_offset,
+            format!("uncompressed size {uncompressed_size} above the limit {MAX_CHUNK_BYTES}"),
+        ));
     }
     // A chunk outside the time window is still decompressed for the schemas and channels it
     // may define (later chunks refer to them); only its messages are ignored.
@@ -520,19 +532,32 @@ fn load_chunk(
             let got = if compression == "zstd" {
                 let dec = match zstd_dec {
                     Some(d) => d,
-                    None => zstd_dec.insert(zstd::bulk::Decompressor::new().map_err(|e| BagError::Io { path: f.path.clone(), source: e })?),
+                    None => zstd_dec.insert(
+                        zstd::bulk::Decompressor::new()
+                            .map_err(|e| BagError::Io { path: f.path.clone(), source: e })?,
+                    ),
                 };
                 dec.decompress_to_buffer(&f.raw[..n], &mut f.buf[..want])
                     .map_err(|e| corrupt(&f.path, "chunk", rec_offset, format!("zstd: {e}")))?
             } else {
-                lz4_decompress(&f.raw[..n], &mut f.buf[..want]).map_err(|e| corrupt(&f.path, "chunk", rec_offset, format!("lz4: {e}")))?
+                lz4_decompress(&f.raw[..n], &mut f.buf[..want])
+                    .map_err(|e| corrupt(&f.path, "chunk", rec_offset, format!("lz4: {e}")))?
             };
             if got != want {
-                return Err(corrupt(&f.path, "chunk", rec_offset, format!("decompressed {got} bytes, header says {want}")));
+                return Err(corrupt(
+                    &f.path,
+                    "chunk",
+                    rec_offset,
+                    format!("decompressed {got} bytes, header says {want}"),
+                ));
             }
         }
         other => {
-            return Err(BagError::Compression { path: f.path.clone(), offset: rec_offset, compression: other.to_string() });
+            return Err(BagError::Compression {
+                path: f.path.clone(),
+                offset: rec_offset,
+                compression: other.to_string(),
+            });
         }
     }
     // Skip anything after the records (nothing in current MCAP versions).
@@ -556,13 +581,23 @@ fn load_chunk(
         let rlen = u64::from_le_bytes(f.buf[pos + 1..pos + 9].try_into().unwrap_or_default());
         let body_start = pos + 9;
         if rlen > (size - body_start) as u64 {
-            return Err(corrupt(&f.path, "chunk", rec_offset, format!("inner record at chunk byte {pos} runs past the chunk")));
+            return Err(corrupt(
+                &f.path,
+                "chunk",
+                rec_offset,
+                format!("inner record at chunk byte {pos} runs past the chunk"),
+            ));
         }
         let body_end = body_start + rlen as usize;
         match opcode {
             op::MESSAGE if !skip_by_time => {
                 let Some(mut e) = parse_message(&f.buf[body_start..body_end], body_start) else {
-                    return Err(corrupt(&f.path, "message", rec_offset, format!("shorter than its header at chunk byte {pos}")));
+                    return Err(corrupt(
+                        &f.path,
+                        "message",
+                        rec_offset,
+                        format!("shorter than its header at chunk byte {pos}"),
+                    ));
                 };
                 match f.channel_map.get(&(e.channel as u16)) {
                     Some(&u32::MAX) => {}
@@ -706,7 +741,10 @@ fn resolve_files(path: &Path) -> Result<(Vec<PathBuf>, Option<BagMetadata>), Bag
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(BagError::Layout { path: path.to_path_buf(), reason: "folder has no metadata.yaml and no .mcap file".into() });
+        return Err(BagError::Layout {
+            path: path.to_path_buf(),
+            reason: "folder has no metadata.yaml and no .mcap file".into(),
+        });
     }
     Ok((files, None))
 }

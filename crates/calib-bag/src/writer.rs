@@ -222,7 +222,13 @@ impl BagWriter {
     }
 
     /// Write an already serialized message (CDR with its encapsulation header).
-    pub fn write_raw(&mut self, topic: &str, log_time_ns: u64, publish_time_ns: u64, data: &[u8]) -> Result<(), BagError> {
+    pub fn write_raw(
+        &mut self,
+        topic: &str,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), BagError> {
         let t = self.topics.get_mut(topic).ok_or_else(|| BagError::UnknownTopic(topic.to_string()))?;
         t.count += 1;
         t.sequence = t.sequence.wrapping_add(1);
@@ -295,12 +301,16 @@ impl BagWriter {
         let mut rec = BTreeMap::new();
         rec.insert("serialized_metadata".to_string(), yaml.clone());
         rec.insert("ROS_DISTRO".to_string(), "jazzy".to_string());
-        let mut w = self.w.take().ok_or(BagError::Layout { path: self.final_path.clone(), reason: "writer already finished".into() })?;
+        let mut w = self
+            .w
+            .take()
+            .ok_or(BagError::Layout { path: self.final_path.clone(), reason: "writer already finished".into() })?;
         let metadata = mcap::records::Metadata { name: "rosbag2".into(), metadata: rec };
         w.write_metadata(&metadata).map_err(|e| self.mcap_err(e))?;
         w.finish().map_err(|e| self.mcap_err(e))?;
         let buf = w.into_inner();
-        let file = buf.into_inner().map_err(|e| BagError::Io { path: self.tmp_path.clone(), source: e.into_error() })?;
+        let file =
+            buf.into_inner().map_err(|e| BagError::Io { path: self.tmp_path.clone(), source: e.into_error() })?;
         file.sync_all().map_err(|source| BagError::Io { path: self.tmp_path.clone(), source })?;
         drop(file);
         if self.folder {

@@ -56,7 +56,8 @@ fn round_trip_all_compressions_file_and_folder() {
     let dir = tempfile::tempdir().unwrap();
     for (k, comp) in [Compression::None, Compression::Zstd, Compression::Lz4].into_iter().enumerate() {
         for folder in [false, true] {
-            let path = if folder { dir.path().join(format!("bag{k}")) } else { dir.path().join(format!("bag{k}.mcap")) };
+            let path =
+                if folder { dir.path().join(format!("bag{k}")) } else { dir.path().join(format!("bag{k}.mcap")) };
             write_bag(&path, comp, 4096, 200);
             assert_eq!(path.is_dir(), folder);
             let mut r = BagReader::open(&path, ReadOptions::default()).unwrap();
@@ -102,7 +103,8 @@ fn topic_filter_and_time_window() {
     let only_pc = read_all(&path, ReadOptions { topics: Some(vec!["/points".into()]), ..Default::default() }).unwrap();
     assert_eq!(only_pc.len(), 10);
     assert!(only_pc.iter().all(|(t, _, _)| t == "/points"));
-    let window = read_all(&path, ReadOptions { start_ns: Some(1_100), end_ns: Some(1_200), ..Default::default() }).unwrap();
+    let window =
+        read_all(&path, ReadOptions { start_ns: Some(1_100), end_ns: Some(1_200), ..Default::default() }).unwrap();
     assert!(window.iter().all(|(_, t, _)| (1_100..1_200).contains(t)));
     assert_eq!(window.iter().filter(|(t, _, _)| t == "/imu").count(), 10);
 }
@@ -174,7 +176,12 @@ fn truncation_at_every_offset_yields_prefix_then_error() {
         // A cut that loses messages must be reported; one inside the summary section loses
         // nothing the reader needs.
         assert!(got <= all.len());
-        assert!(err || got == all.len(), "cut at {n} of {} lost messages silently ({got} of {})", full.len(), all.len());
+        assert!(
+            err || got == all.len(),
+            "cut at {n} of {} lost messages silently ({got} of {})",
+            full.len(),
+            all.len()
+        );
     }
 }
 

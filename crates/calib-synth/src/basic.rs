@@ -174,7 +174,15 @@ pub fn write_basic(path: &Path, cfg: &BasicConfig) -> Result<u64, BagError> {
             }
         }
         let header = Header { stamp: stamp(ns), frame_id: "camera_optical".into() };
-        let img = Image { header: header.clone(), height: H, width: W, encoding: "mono8".into(), is_bigendian: 0, step: W, data };
+        let img = Image {
+            header: header.clone(),
+            height: H,
+            width: W,
+            encoding: "mono8".into(),
+            is_bigendian: 0,
+            step: W,
+            data,
+        };
         w.write("/camera/image_raw", ns as u64, &img)?;
         let info = CameraInfo {
             header,

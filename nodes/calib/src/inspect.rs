@@ -87,7 +87,9 @@ pub fn collect(bag: &Path) -> anyhow::Result<Report> {
     let distro = r
         .folder_metadata()
         .map(|m| m.rosbag2_bagfile_information.ros_distro.clone())
-        .or_else(|| r.mcap_metadata().iter().find(|(n, _)| n == "rosbag2").and_then(|(_, m)| m.get("ROS_DISTRO").cloned()))
+        .or_else(|| {
+            r.mcap_metadata().iter().find(|(n, _)| n == "rosbag2").and_then(|(_, m)| m.get("ROS_DISTRO").cloned())
+        })
         .unwrap_or_default();
     let mut custom_data: Vec<(String, String)> = r
         .folder_metadata()
@@ -162,7 +164,11 @@ fn render(rep: &Report) -> String {
     s += if failures.is_empty() { "none\n" } else { "\n" };
     s += &failures;
     for (k, v) in &rep.custom_data {
-        let v = if v.len() > 200 { format!("{}... ({} bytes)", &v[..v.floor_char_boundary(200)], v.len()) } else { v.clone() };
+        let v = if v.len() > 200 {
+            format!("{}... ({} bytes)", &v[..v.floor_char_boundary(200)], v.len())
+        } else {
+            v.clone()
+        };
         s += &format!("Custom data:       {k} = {v}\n");
     }
     for e in &rep.errors {

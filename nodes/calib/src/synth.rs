@@ -3,8 +3,10 @@ use std::path::Path;
 
 use anyhow::Context;
 
-const SCENARIOS: &[(&str, &str)] =
-    &[("basic", "IMU (still, then rotating) + 16-beam LiDAR over ground and a box + mono camera at a checkerboard wall")];
+const SCENARIOS: &[(&str, &str)] = &[(
+    "basic",
+    "IMU (still, then rotating) + 16-beam LiDAR over ground and a box + mono camera at a checkerboard wall",
+)];
 
 pub fn list() {
     for (name, what) in SCENARIOS {

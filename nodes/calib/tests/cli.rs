@@ -14,12 +14,8 @@ fn repo() -> PathBuf {
 fn shipped_fixture_is_reproducible_byte_for_byte() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("basic.mcap");
-    let st = calib()
-        .args(["synth", "basic", "-o"])
-        .arg(&out)
-        .args(["--seed", "1", "--duration", "2"])
-        .status()
-        .unwrap();
+    let st =
+        calib().args(["synth", "basic", "-o"]).arg(&out).args(["--seed", "1", "--duration", "2"]).status().unwrap();
     assert!(st.success());
     let a = std::fs::read(&out).unwrap();
     let b = std::fs::read(repo().join("bags/basic.mcap")).unwrap();
