@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Time Python rosbags reading and deserializing every message of a bag (best of 3 passes).
+"""Time Python rosbags reading and deserializing every message of a bag (best of up to 3 passes;
+one pass when it takes more than 3 s).
 
 usage: bench_rosbags.py BAG        (a bare .mcap or a rosbag2 folder)
 Prints one line: messages/s and MB/s of serialized message data.
@@ -31,7 +32,7 @@ def main():
         n, nbytes = one_pass(path, ts)
         dt = time.perf_counter() - t0
         best = dt if best is None else min(best, dt)
-        if dt > 20:
+        if dt > 3:
             break
     print(f'rosbags   {n / best:>10.0f} msg/s {nbytes / 1e6 / best:>8.1f} MB/s  ({n} msgs in {best:.3f} s)')
 

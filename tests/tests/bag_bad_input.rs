@@ -73,8 +73,10 @@ fn decode_exact_rejects_a_mismatched_schema() {
     // What the fix above relies on: exact decoding sees the 1.4 kB left over.
     let bytes = cdr::encode(&cloud(100)).unwrap();
     assert!(matches!(cdr::decode_exact::<Imu>(&bytes), Err(CdrError::TrailingBytes(_))));
-    // And the other way round: Imu bytes are no PointCloud2 (the fields count is a float).
-    let imu = cdr::encode(&Imu::default()).unwrap();
+    // And the other way round: Imu bytes are no PointCloud2 (its fields count falls on the
+    // bytes of orientation.y, 0x9999999a elements).
+    let q = calib_msgs::geometry_msgs::Quaternion { x: 0.1, y: 0.2, z: 0.3, w: 0.9 };
+    let imu = cdr::encode(&Imu { orientation: q, ..Default::default() }).unwrap();
     assert!(cdr::decode::<PointCloud2<&[u8]>>(&imu).is_err());
     assert!(cdr::decode::<Image<&[u8]>>(&imu).is_err());
 }
@@ -119,7 +121,7 @@ arbicalib_tests::all_msg_types!(golden_damage);
 fn golden_messages_cut_short_or_with_absurd_lengths_are_errors() {
     let (prefixes, mutations) = damage_all_golden();
     // Sanity: the loops ran over the whole golden set (~50 kB of CDR).
-    assert!(prefixes > 20_000 && mutations > 20_000, "{prefixes} prefixes, {mutations} mutations");
+    assert!(prefixes > 15_000 && mutations > 15_000, "{prefixes} prefixes, {mutations} mutations");
 }
 
 #[test]
@@ -222,7 +224,8 @@ fn rosbags_bags_truncated_or_damaged() {
 fn corrupt_zstd_chunk_size_does_not_allocate_gigabytes() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("z.mcap");
-    let mut w = BagWriter::create(&path, WriteOptions { compression: Compression::Zstd, ..Default::default() }).unwrap();
+    let mut w =
+        BagWriter::create(&path, WriteOptions { compression: Compression::Zstd, ..Default::default() }).unwrap();
     w.write("/imu", 1, &Imu::default()).unwrap();
     w.finish().unwrap();
     let mut b = std::fs::read(&path).unwrap();

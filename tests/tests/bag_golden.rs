@@ -39,7 +39,14 @@ where
     for (i, value) in samples.iter().enumerate() {
         let le = std::fs::read(dir.join(format!("{stem}.{i}.bin"))).unwrap();
         let ours = cdr::encode(value).unwrap();
-        assert_eq!(ours, le, "{} sample {i}: our CDR differs from rosbags' (ours {} bytes, rosbags {})", T::ROS_NAME, ours.len(), le.len());
+        assert_eq!(
+            ours,
+            le,
+            "{} sample {i}: our CDR differs from rosbags' (ours {} bytes, rosbags {})",
+            T::ROS_NAME,
+            ours.len(),
+            le.len()
+        );
         let back: T = cdr::decode_exact(&le).unwrap_or_else(|e| panic!("{} sample {i}: {e}", T::ROS_NAME));
         assert_eq!(&back, value, "{} sample {i}: decode of rosbags' bytes", T::ROS_NAME);
         compared += 1;

@@ -56,7 +56,10 @@ fn write_all_types(path: &Path, compression: Compression) -> Vec<Value> {
     let mut t = 1_700_000_000_000_000_000u64;
     let mut expected = Vec::new();
     for _pass in 0..2 {
-        for info in calib_msgs::registry::TYPES {
+        // Service request / response types are left out: rosbags' AnyReader files every schema
+        // under pkg/msg/Type and then cannot find `sensor_msgs/srv/SetCameraInfo_Request`
+        // (rosbag2 itself records services as `_Event` types, never bare requests).
+        for info in calib_msgs::registry::TYPES.iter().filter(|t| !t.name.contains("/srv/")) {
             let topic = match info.name {
                 "sensor_msgs/msg/Imu" => "/imu".to_string(),
                 "tf2_msgs/msg/TFMessage" => "/tf_static".to_string(),
@@ -82,15 +85,11 @@ fn compare_lists(reader: &str, expected: &[Value], got: &[Value]) {
 #[test]
 fn calib_bag_bags_read_by_rosbags_and_mcap_ros2() {
     let dir = tempfile::tempdir().unwrap();
-    let cases = [
-        ("plain.mcap", Compression::None),
-        ("zstd_folder", Compression::Zstd),
-        ("lz4.mcap", Compression::Lz4),
-    ];
+    let cases = [("plain.mcap", Compression::None), ("zstd_folder", Compression::Zstd), ("lz4.mcap", Compression::Lz4)];
     for (name, compression) in cases {
         let bag = dir.path().join(name);
         let expected = write_all_types(&bag, compression);
-        assert_eq!(expected.len(), 2 * 2 * calib_msgs::registry::TYPES.len());
+        assert_eq!(expected.len(), 2 * 2 * (calib_msgs::registry::TYPES.len() - 2));
         let out = dir.path().join(format!("{name}.json"));
         let r = run_peer("peer_read.py", &[bag.as_os_str(), out.as_os_str()]).unwrap_or_else(|e| panic!("{e}"));
         assert!(r.stderr.trim().is_empty(), "{name}: peer printed to stderr:\n{}", r.stderr);
@@ -102,7 +101,11 @@ fn calib_bag_bags_read_by_rosbags_and_mcap_ros2() {
         }
         let qos = &dump["qos"];
         assert_eq!(qos["/imu"], json!([["BEST_EFFORT", "VOLATILE", "KEEP_LAST", 5]]), "{name}: /imu QoS");
-        assert_eq!(qos["/tf_static"], json!([["RELIABLE", "TRANSIENT_LOCAL", "KEEP_LAST", 1]]), "{name}: /tf_static QoS");
+        assert_eq!(
+            qos["/tf_static"],
+            json!([["RELIABLE", "TRANSIENT_LOCAL", "KEEP_LAST", 1]]),
+            "{name}: /tf_static QoS"
+        );
     }
 }
 
@@ -140,13 +143,22 @@ fn rosbags_bags_read_by_calib_bag() {
         let md = r.folder_metadata().expect("rosbags writes metadata.yaml");
         let info = &md.rosbag2_bagfile_information;
         assert_eq!(info.message_count, 66);
-        assert_eq!(info.custom_data.as_ref().and_then(|c| c.get("written_by")).map(String::as_str), Some("peer_write.py"));
+        assert_eq!(
+            info.custom_data.as_ref().and_then(|c| c.get("written_by")).map(String::as_str),
+            Some("peer_write.py")
+        );
         // The QoS rosbags wrote for /imu (best effort, keep last 5) parses from the channel.
         let mut r = BagReader::open(&bare, ReadOptions::default()).unwrap();
         while r.next().is_some() {}
         let imu = r.channels().iter().find(|c| c.topic == "/imu").unwrap();
         assert_eq!(Qos::from_rosbag2_yaml(&imu.metadata["offered_qos_profiles"]), Some(Qos::SENSOR));
-        assert_eq!(imu.metadata.get("topic_type_hash").map(String::as_str), Some(<calib_msgs::sensor_msgs::Imu as RosMessage>::TYPE_HASH));
+        // rosbags puts the type hash in metadata.yaml only (not in the channel metadata).
+        let hash = info
+            .topics_with_message_count
+            .iter()
+            .find(|t| t.topic_metadata.name == "/imu")
+            .map(|t| t.topic_metadata.type_description_hash.as_str());
+        assert_eq!(hash, Some(<calib_msgs::sensor_msgs::Imu as RosMessage>::TYPE_HASH));
     }
 }
 
@@ -161,7 +173,11 @@ fn rosbags_file_and_message_compression_are_errors_not_garbage() {
     for label in ["file_zstd", "message_zstd"] {
         let folder = dir.path().join(label);
         let r = read_with_calib_bag(&folder);
-        assert!(r.is_err(), "{label}: calib-bag read {} messages from a bag it does not support", r.map(|v| v.len()).unwrap_or(0));
+        assert!(
+            r.is_err(),
+            "{label}: calib-bag read {} messages from a bag it does not support",
+            r.map(|v| v.len()).unwrap_or(0)
+        );
     }
 }
 

@@ -101,7 +101,11 @@ fn norm(v: [f64; 3]) -> f64 {
 fn real_imu_bags_counts_span_and_gravity_at_rest() {
     for exp in BAGS {
         let dir = bag_dir(exp.folder);
-        assert!(dir.is_dir(), "{} missing: the shared data must be checked out beside the repository as ../shared", dir.display());
+        assert!(
+            dir.is_dir(),
+            "{} missing: the shared data must be checked out beside the repository as ../shared",
+            dir.display()
+        );
         let mut r = BagReader::open(&dir, ReadOptions::default()).unwrap();
         let mut counts: BTreeMap<String, u64> = BTreeMap::new();
         let (mut first, mut last) = (u64::MAX, 0u64);
@@ -151,12 +155,13 @@ fn real_imu_bags_counts_span_and_gravity_at_rest() {
         for w in still {
             let a = w.mean_accel();
             let g = norm(a);
+            assert!((g - STANDARD_GRAVITY_M_S2).abs() < GRAVITY_TOL_M_S2, "{}: |a| = {g:.4} m/s^2 at rest", exp.folder);
             assert!(
-                (g - STANDARD_GRAVITY_M_S2).abs() < GRAVITY_TOL_M_S2,
-                "{}: |a| = {g:.4} m/s^2 at rest",
-                exp.folder
+                a[exp.gravity_axis] > 0.95 * g,
+                "{}: gravity not along axis {}: {a:?}",
+                exp.folder,
+                exp.gravity_axis
             );
-            assert!(a[exp.gravity_axis] > 0.95 * g, "{}: gravity not along axis {}: {a:?}", exp.folder, exp.gravity_axis);
         }
     }
 }

@@ -226,6 +226,11 @@ pub fn detect_sets(
     let mut prev_w: Option<f64> = None;
     while ia < accel.len() {
         let w = ((accel[ia].t_s - first.t_s) / cfg.window_s).floor();
+        // round-off can land a sample of window p back in p: windows only move forward
+        let w = match prev_w {
+            Some(p) if w <= p => p + 1.0,
+            _ => w,
+        };
         if prev_w.is_some_and(|p| w != p + 1.0) {
             close(&mut run, &mut out);
         }
@@ -234,6 +239,10 @@ pub fn detect_sets(
         let t1 = t0 + cfg.window_s;
         let a0 = ia;
         while ia < accel.len() && accel[ia].t_s < t1 {
+            ia += 1;
+        }
+        if ia == a0 {
+            // round-off put the sample on the window edge: consume it so the loop advances
             ia += 1;
         }
         while im < mag.len() && mag[im].t_s < t0 {

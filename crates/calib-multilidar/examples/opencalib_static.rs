@@ -79,7 +79,11 @@ fn read_pcd(path: &Path) -> Result<Vec<Vector3<f64>>, String> {
                 if b + stride > bytes.len() {
                     break;
                 }
-                out.push(Vector3::new(f32_at(&bytes, b + off(ix)), f32_at(&bytes, b + off(iy)), f32_at(&bytes, b + off(iz))));
+                out.push(Vector3::new(
+                    f32_at(&bytes, b + off(ix)),
+                    f32_at(&bytes, b + off(iy)),
+                    f32_at(&bytes, b + off(iz)),
+                ));
             }
         }
         "binary_compressed" => {
@@ -119,12 +123,29 @@ fn main() -> Result<(), String> {
     let mut results: Vec<Vec<Isometry3<f64>>> = Vec::new();
     for scene in ["0001", "0002", "0003"] {
         let d = Path::new(&dir).join(scene);
-        let clouds = ["top.pcd", "left.pcd", "right.pcd"].map(|f| read_pcd(&d.join(f)));
-        let cfg = Config { initial_vehicle_from_lidar: init.clone(), mode: Mode::StaticOverlap { reference: 0 }, ..Config::default() };
+        // File names carry time stamps in some scenes: the first file starting with the name.
+        let find = |name: &str| -> Result<std::path::PathBuf, String> {
+            let mut v: Vec<_> = std::fs::read_dir(&d)
+                .map_err(|e| format!("{}: {e}", d.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.file_name().and_then(|f| f.to_str()).is_some_and(|f| f.starts_with(name) && f.ends_with(".pcd"))
+                })
+                .collect();
+            v.sort();
+            v.into_iter().next().ok_or(format!("no {name}*.pcd in {}", d.display()))
+        };
+        let clouds = ["top", "left", "right"].map(|f| find(f).and_then(|p| read_pcd(&p)));
+        let cfg = Config {
+            initial_vehicle_from_lidar: init.clone(),
+            mode: Mode::StaticOverlap { reference: 0 },
+            ..Config::default()
+        };
         let mut cal = Calibrator::new(cfg).map_err(|e| e.to_string())?;
         for (s, c) in clouds.into_iter().enumerate() {
             let c = c?;
-            cal.push(Observation::Sweep(Sweep { sensor: s, time_s: 0.0, points: c, point_time_s: None })).map_err(|e| e.to_string())?;
+            cal.push(Observation::Sweep(Sweep { sensor: s, time_s: 0.0, points: c, point_time_s: None }))
+                .map_err(|e| e.to_string())?;
         }
         let t0 = std::time::Instant::now();
         let rep = cal.solve().map_err(|e| e.to_string())?;
@@ -135,8 +156,18 @@ fn main() -> Result<(), String> {
             let (b, a) = (rep.residuals.direct_before[s], rep.residuals.direct_after[s]);
             println!(
                 "  sensor {s}: rpy ({:.3}, {:.3}, {:.3}) deg t ({:.4}, {:.4}, {:.4}) m; point-to-plane rms {:.4} -> {:.4} m, median |r| {:.4} -> {:.4} m ({} -> {} pairs)",
-                r.to_degrees(), p.to_degrees(), y.to_degrees(), t.translation.x, t.translation.y, t.translation.z,
-                b.rms_m, a.rms_m, b.median_abs_m, a.median_abs_m, b.count, a.count
+                r.to_degrees(),
+                p.to_degrees(),
+                y.to_degrees(),
+                t.translation.x,
+                t.translation.y,
+                t.translation.z,
+                b.rms_m,
+                a.rms_m,
+                b.median_abs_m,
+                a.median_abs_m,
+                b.count,
+                a.count
             );
         }
         results.push(rep.estimate.reference_from_lidar.clone());

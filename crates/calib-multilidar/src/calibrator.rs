@@ -94,20 +94,14 @@ impl Default for Config {
     fn default() -> Self {
         Self {
             initial_vehicle_from_lidar: vec![
-                Isometry3::from_parts(
-                    Vector3::new(2.259, 0.0, 1.938).into(),
-                    rot_rpy(0.0, 10f64.to_radians(), 0.0),
-                ),
+                Isometry3::from_parts(Vector3::new(2.259, 0.0, 1.938).into(), rot_rpy(0.0, 10f64.to_radians(), 0.0)),
                 Isometry3::from_parts(
                     Vector3::new(-0.399, 0.003, 2.098).into(),
                     rot_rpy(0.0, 10f64.to_radians(), std::f64::consts::PI),
                 ),
             ],
             mode: Mode::Motion,
-            target: TargetRegion::Automatic {
-                max_extent_m: 4.0,
-                margin_m: 0.5,
-            },
+            target: TargetRegion::Automatic { max_extent_m: 4.0, margin_m: 0.5 },
             extract: ExtractConfig::default(),
             registration_rounds: default_rounds(),
             relative_refine_iterations: 10,
@@ -157,29 +151,13 @@ fn default_rounds() -> Vec<RegistrationConfig> {
             max_points_per_view: 400,
             ..base.clone()
         },
-        RegistrationConfig {
-            iterations_isotropic: 0,
-            iterations_refine: 8,
-            ..base.clone()
-        },
-        RegistrationConfig {
-            iterations_isotropic: 0,
-            iterations_refine: 8,
-            ..base
-        },
+        RegistrationConfig { iterations_isotropic: 0, iterations_refine: 8, ..base.clone() },
+        RegistrationConfig { iterations_isotropic: 0, iterations_refine: 8, ..base },
     ]
 }
 
 fn check(key: &'static str, v: f64, ok: bool, expected: &'static str) -> Result<(), Error> {
-    if ok && v.is_finite() {
-        Ok(())
-    } else {
-        Err(Error::BadConfig {
-            key,
-            value: v,
-            expected,
-        })
-    }
+    if ok && v.is_finite() { Ok(()) } else { Err(Error::BadConfig { key, value: v, expected }) }
 }
 
 impl Config {
@@ -192,17 +170,18 @@ impl Config {
             check("mode.reference", reference as f64, reference < n, "< number of sensors")?;
         }
         if self.registration_rounds.is_empty() {
-            return Err(Error::BadConfig {
-                key: "registration_rounds",
-                value: 0.0,
-                expected: "at least one round",
-            });
+            return Err(Error::BadConfig { key: "registration_rounds", value: 0.0, expected: "at least one round" });
         }
         for r in &self.registration_rounds {
-        check("registration.sigma0_m", r.sigma0_m, r.sigma0_m > 0.0, "> 0")?;
-        check("registration.sigma_floor_m", r.sigma_floor_m, r.sigma_floor_m > 0.0 && r.sigma_floor_m <= r.sigma0_m, "(0, sigma0_m]")?;
-        check("registration.centre_spacing_m", r.centre_spacing_m, r.centre_spacing_m > 0.0, "> 0")?;
-        check("registration.outlier_ratio", r.outlier_ratio, r.outlier_ratio >= 0.0, ">= 0")?;
+            check("registration.sigma0_m", r.sigma0_m, r.sigma0_m > 0.0, "> 0")?;
+            check(
+                "registration.sigma_floor_m",
+                r.sigma_floor_m,
+                r.sigma_floor_m > 0.0 && r.sigma_floor_m <= r.sigma0_m,
+                "(0, sigma0_m]",
+            )?;
+            check("registration.centre_spacing_m", r.centre_spacing_m, r.centre_spacing_m > 0.0, "> 0")?;
+            check("registration.outlier_ratio", r.outlier_ratio, r.outlier_ratio >= 0.0, ">= 0")?;
         }
         let s = &self.solve;
         check("solve.max_rotation_rad", s.max_rotation_rad, s.max_rotation_rad > 0.0, "> 0")?;
@@ -212,7 +191,12 @@ impl Config {
         let u = &self.ukf;
         check("ukf.alpha", u.alpha, u.alpha > 0.0 && u.alpha <= 1.0, "(0, 1]")?;
         check("ukf.max_step_s", u.max_step_s, u.max_step_s > 0.0, "> 0")?;
-        check("ukf.gate_probability", u.gate_probability, u.gate_probability > 0.0 && u.gate_probability < 1.0, "(0, 1)")?;
+        check(
+            "ukf.gate_probability",
+            u.gate_probability,
+            u.gate_probability > 0.0 && u.gate_probability < 1.0,
+            "(0, 1)",
+        )?;
         check("max_pose_gap_s", self.max_pose_gap_s, self.max_pose_gap_s > 0.0, "> 0")?;
         check("max_pose_std_m", self.max_pose_std_m, self.max_pose_std_m > 0.0, "> 0")?;
         check("max_sweeps_per_sensor", self.max_sweeps_per_sensor as f64, self.max_sweeps_per_sensor >= 2, ">= 2")?;
@@ -373,6 +357,9 @@ pub struct Report {
     pub warnings: Vec<String>,
 }
 
+/// A sweep's vehicle pose and its extracted target points (world).
+type PosedTarget = (Isometry3<f64>, Vec<Vector3<f64>>);
+
 /// Source indices for the filter's gate statistics.
 const SRC_POSE: usize = 0;
 const SRC_ODOM_POSE: usize = 1;
@@ -419,10 +406,7 @@ impl Calibrator {
             motion: Vec::new(),
             last_sweep_time: vec![f64::NEG_INFINITY; n],
             last_motion_time: [f64::NEG_INFINITY; 4],
-            counts: InputCounts {
-                sweeps: vec![0; n],
-                ..Default::default()
-            },
+            counts: InputCounts { sweeps: vec![0; n], ..Default::default() },
             yaw_unwrapped: None,
             yaw_range: (0.0, 0.0),
             last_rate: None,
@@ -469,26 +453,17 @@ impl Calibrator {
                 let n = self.cfg.initial_vehicle_from_lidar.len();
                 if s.sensor >= n {
                     self.counts.unknown_sensor += 1;
-                    return Err(Rejected::UnknownSensor {
-                        sensor: s.sensor,
-                        n_sensors: n,
-                    });
+                    return Err(Rejected::UnknownSensor { sensor: s.sensor, n_sensors: n });
                 }
                 if t <= self.last_sweep_time[s.sensor] {
                     self.counts.out_of_order += 1;
-                    return Err(Rejected::OutOfOrder {
-                        time_s: t,
-                        last_s: self.last_sweep_time[s.sensor],
-                    });
+                    return Err(Rejected::OutOfOrder { time_s: t, last_s: self.last_sweep_time[s.sensor] });
                 }
                 if let Some(pt) = &s.point_time_s
                     && pt.len() != s.points.len()
                 {
                     self.counts.bad_values += 1;
-                    return Err(Rejected::PointTimeLength {
-                        got: pt.len(),
-                        expected: s.points.len(),
-                    });
+                    return Err(Rejected::PointTimeLength { got: pt.len(), expected: s.points.len() });
                 }
                 let before = s.points.len();
                 if let Some(pt) = s.point_time_s.take() {
@@ -515,20 +490,13 @@ impl Calibrator {
                     && (t - tp).abs() <= PROGRESS_POSE_TOLERANCE_S
                 {
                     let tf = pose * self.cfg.initial_vehicle_from_lidar[s.sensor];
-                    let inside = s
-                        .points
-                        .iter()
-                        .filter(|p| bx.contains(&tf.transform_point(&(**p).into()).coords))
-                        .count();
+                    let inside =
+                        s.points.iter().filter(|p| bx.contains(&tf.transform_point(&(**p).into()).coords)).count();
                     if inside >= self.cfg.extract.min_points {
                         self.in_view[s.sensor] += 1;
                     }
                 }
-                let acc = Accepted::Sweep {
-                    sensor: s.sensor,
-                    points: s.points.len(),
-                    dropped_non_finite: dropped,
-                };
+                let acc = Accepted::Sweep { sensor: s.sensor, points: s.points.len(), dropped_non_finite: dropped };
                 self.sweeps.push(s);
                 Ok(acc)
             }
@@ -536,10 +504,7 @@ impl Calibrator {
                 let stream = Self::motion_stream(&other);
                 if t <= self.last_motion_time[stream] {
                     self.counts.out_of_order += 1;
-                    return Err(Rejected::OutOfOrder {
-                        time_s: t,
-                        last_s: self.last_motion_time[stream],
-                    });
+                    return Err(Rejected::OutOfOrder { time_s: t, last_s: self.last_motion_time[stream] });
                 }
                 let valid = match &other {
                     Observation::Pose(p) => {
@@ -552,8 +517,7 @@ impl Calibrator {
                             && o.yaw_rate_rad_s.is_finite()
                             && finite_cov(o.twist_covariance.as_slice())
                             && o.pose.is_none_or(|(p, c)| {
-                                finite_cov(c.as_slice())
-                                    && p.translation.vector.iter().all(|v| v.is_finite())
+                                finite_cov(c.as_slice()) && p.translation.vector.iter().all(|v| v.is_finite())
                             })
                     }
                     Observation::Imu(i) => {
@@ -561,11 +525,9 @@ impl Calibrator {
                             && i.yaw_rate_std_rad_s > 0.0
                             && i.roll_pitch_rad.is_none_or(|(a, b)| a.is_finite() && b.is_finite())
                     }
-                    Observation::Gnss(GnssMeasurement::Local {
-                        position_m,
-                        covariance,
-                        ..
-                    }) => position_m.iter().all(|v| v.is_finite()) && finite_cov(covariance.as_slice()),
+                    Observation::Gnss(GnssMeasurement::Local { position_m, covariance, .. }) => {
+                        position_m.iter().all(|v| v.is_finite()) && finite_cov(covariance.as_slice())
+                    }
                     Observation::Gnss(GnssMeasurement::Geodetic {
                         latitude_deg,
                         longitude_deg,
@@ -700,12 +662,8 @@ impl Calibrator {
         let tref = r.vehicle_from_lidar[reference];
         let reference_from_lidar = r.vehicle_from_lidar.iter().map(|t| tref.inverse() * t).collect();
         let prior = self.prior_cov();
-        let covariance = r
-            .covariance
-            .iter()
-            .enumerate()
-            .map(|(s, c)| if s == reference { prior } else { c + prior })
-            .collect();
+        let covariance =
+            r.covariance.iter().enumerate().map(|(s, c)| if s == reference { prior } else { c + prior }).collect();
         Report {
             estimate: Estimate {
                 vehicle_from_lidar: r.vehicle_from_lidar.clone(),
@@ -721,11 +679,7 @@ impl Calibrator {
                     )],
                 },
             },
-            residuals: Residuals {
-                direct_before: r.before,
-                direct_after: r.after,
-                ..Default::default()
-            },
+            residuals: Residuals { direct_before: r.before, direct_after: r.after, ..Default::default() },
             usage: Usage {
                 views_per_sensor: clouds.iter().map(|c| usize::from(!c.is_empty())).collect(),
                 input: self.counts.clone(),
@@ -748,12 +702,9 @@ impl Calibrator {
         obs.sort_by(|a, b| a.time_s().total_cmp(&b.time_s()));
         let origin = self.cfg.gnss_origin.or_else(|| {
             obs.iter().find_map(|o| match o {
-                Observation::Gnss(GnssMeasurement::Geodetic {
-                    latitude_deg,
-                    longitude_deg,
-                    altitude_m,
-                    ..
-                }) => Some((*latitude_deg, *longitude_deg, *altitude_m)),
+                Observation::Gnss(GnssMeasurement::Geodetic { latitude_deg, longitude_deg, altitude_m, .. }) => {
+                    Some((*latitude_deg, *longitude_deg, *altitude_m))
+                }
                 _ => None,
             })
         });
@@ -806,11 +757,9 @@ impl Calibrator {
                 }
                 Observation::Gnss(g) => {
                     let (t, pos, c) = match g {
-                        GnssMeasurement::Local {
-                            time_s,
-                            position_m,
-                            covariance,
-                        } => (*time_s, *position_m, *covariance),
+                        GnssMeasurement::Local { time_s, position_m, covariance } => {
+                            (*time_s, *position_m, *covariance)
+                        }
                         GnssMeasurement::Geodetic {
                             time_s,
                             latitude_deg,
@@ -819,7 +768,12 @@ impl Calibrator {
                             covariance_enu,
                         } => (
                             *time_s,
-                            ukf::geodetic_to_enu(*latitude_deg, *longitude_deg, *altitude_m, origin.unwrap_or((0.0, 0.0, 0.0))),
+                            ukf::geodetic_to_enu(
+                                *latitude_deg,
+                                *longitude_deg,
+                                *altitude_m,
+                                origin.unwrap_or((0.0, 0.0, 0.0)),
+                            ),
                             *covariance_enu,
                         ),
                     };
@@ -932,11 +886,7 @@ impl Calibrator {
                     s.points.iter().map(|p| tf.transform_point(&(*p).into()).coords).collect()
                 }
             };
-            posed.push(Posed {
-                sensor: s.sensor,
-                pose: pc.world_from_vehicle,
-                world,
-            });
+            posed.push(Posed { sensor: s.sensor, pose: pc.world_from_vehicle, world });
         }
         let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.seed);
         let bx = match &self.cfg.target {
@@ -988,7 +938,7 @@ impl Calibrator {
                 }
             }
             let mut u = usage.clone();
-            let mut per_sensor: Vec<Vec<(Isometry3<f64>, Vec<Vector3<f64>>)>> = vec![Vec::new(); n];
+            let mut per_sensor: Vec<Vec<PosedTarget>> = vec![Vec::new(); n];
             for p in &posed {
                 // World points with the current extrinsic estimate.
                 let corr = current[p.sensor] * self.cfg.initial_vehicle_from_lidar[p.sensor].inverse();
@@ -1086,7 +1036,10 @@ impl Calibrator {
             }
         }
         if !out.common_observable[3..].iter().all(|&b| b) {
-            warnings.push("drive a curve (>= 90 degrees of heading change) to determine all sensor-to-vehicle rotations".to_string());
+            warnings.push(
+                "drive a curve (>= 90 degrees of heading change) to determine all sensor-to-vehicle rotations"
+                    .to_string(),
+            );
         }
         let tref = out.vehicle_from_lidar[out.reference];
         let reference_from_lidar = out.vehicle_from_lidar.iter().map(|t| tref.inverse() * t).collect();
@@ -1110,11 +1063,7 @@ impl Calibrator {
                 ..Default::default()
             },
             usage,
-            termination: if out.converged {
-                Termination::Converged
-            } else {
-                Termination::IterationLimit
-            },
+            termination: if out.converged { Termination::Converged } else { Termination::IterationLimit },
             target_box: Some(bx),
             warnings,
         })

@@ -36,10 +36,12 @@ impl Default for DirectConfig {
     fn default() -> Self {
         Self {
             source_voxel_m: 0.2,
-            target_voxel_m: 0.1,
-            normal_radius_m: 0.5,
-            max_distance_m: vec![2.0, 1.0, 0.5, 0.25],
-            iterations: 10,
+            target_voxel_m: 0.2,
+            // Road-scene rings are ~1 m apart on the ground: a smaller radius sees one ring
+            // (a line) and gives no normal.
+            normal_radius_m: 1.0,
+            max_distance_m: vec![1.0, 0.5, 0.3, 0.2],
+            iterations: 12,
             cauchy_m: 0.1,
             rounds: 3,
             planarity_ratio: 0.1,
@@ -127,11 +129,7 @@ fn stats(src: &[Vector3<f64>], t: &Isometry3<f64>, tgt: &Target, max_d: f64) -> 
     }
     let rms_m = (r.iter().map(|x| x * x).sum::<f64>() / count as f64).sqrt();
     let abs: Vec<f64> = r.iter().map(|x| x.abs()).collect();
-    ResidualStats {
-        count,
-        rms_m,
-        median_abs_m: crate::mathx::median(&abs),
-    }
+    ResidualStats { count, rms_m, median_abs_m: crate::mathx::median(&abs) }
 }
 
 /// Robust point-to-plane ICP of `src` (sensor frame) onto `tgt`, from `t0`; returns the pose and
@@ -191,25 +189,19 @@ pub fn register_direct(
     cfg: &DirectConfig,
 ) -> DirectResult {
     let ns = clouds.len().min(initial.len());
-    let src: Vec<Vec<Vector3<f64>>> = clouds
-        .iter()
-        .map(|c| voxel_downsample(c, cfg.source_voxel_m))
-        .collect();
+    let src: Vec<Vec<Vector3<f64>>> = clouds.iter().map(|c| voxel_downsample(c, cfg.source_voxel_m)).collect();
     let mut est: Vec<Isometry3<f64>> = initial[..ns].to_vec();
     let in_vehicle = |s: usize, est: &[Isometry3<f64>]| -> Vec<Vector3<f64>> {
-        clouds[s]
-            .iter()
-            .map(|p| est[s].transform_point(&(*p).into()).coords)
-            .collect()
+        clouds[s].iter().map(|p| est[s].transform_point(&(*p).into()).coords).collect()
     };
     let others = |s: usize, est: &[Isometry3<f64>]| -> Target {
         let v: Vec<Vec<Vector3<f64>>> = (0..ns).filter(|&o| o != s).map(|o| in_vehicle(o, est)).collect();
         build_target(&v, cfg)
     };
-    let final_d = cfg.max_distance_m.last().copied().unwrap_or(0.25);
-    let before: Vec<ResidualStats> = (0..ns)
-        .map(|s| stats(&src[s], &est[s], &others(s, &est), final_d))
-        .collect();
+    // Residual statistics use the first (widest) correspondence distance so "before" and
+    // "after" count comparable pairs.
+    let final_d = cfg.max_distance_m.first().copied().unwrap_or(0.5);
+    let before: Vec<ResidualStats> = (0..ns).map(|s| stats(&src[s], &est[s], &others(s, &est), final_d)).collect();
     let mut covariance = vec![Matrix6::zeros(); ns];
     for round in 0..cfg.rounds {
         for s in 0..ns {
@@ -217,23 +209,12 @@ pub fn register_direct(
                 continue;
             }
             // The first round registers against the reference only (the others are still off).
-            let tgt = if round == 0 {
-                build_target(&[in_vehicle(reference, &est)], cfg)
-            } else {
-                others(s, &est)
-            };
+            let tgt = if round == 0 { build_target(&[in_vehicle(reference, &est)], cfg) } else { others(s, &est) };
             let (t, c) = icp(&src[s], &tgt, &est[s], cfg);
             est[s] = t;
             covariance[s] = c;
         }
     }
-    let after: Vec<ResidualStats> = (0..ns)
-        .map(|s| stats(&src[s], &est[s], &others(s, &est), final_d))
-        .collect();
-    DirectResult {
-        vehicle_from_lidar: est,
-        covariance,
-        before,
-        after,
-    }
+    let after: Vec<ResidualStats> = (0..ns).map(|s| stats(&src[s], &est[s], &others(s, &est), final_d)).collect();
+    DirectResult { vehicle_from_lidar: est, covariance, before, after }
 }

@@ -107,10 +107,7 @@ pub fn fit_ground<R: Rng>(pts: &[Vector3<f64>], cfg: &ExtractConfig, rng: &mut R
             continue;
         }
         let d = n.dot(&a);
-        let count = pts
-            .iter()
-            .filter(|p| (n.dot(p) - d).abs() < cfg.ground_distance_m)
-            .count();
+        let count = pts.iter().filter(|p| (n.dot(p) - d).abs() < cfg.ground_distance_m).count();
         if best.is_none_or(|(bc, _)| count > bc) {
             best = Some((count, Plane { normal: n, d }));
         }
@@ -149,11 +146,9 @@ pub fn extract_target<R: Rng>(
         return Err(ExtractFailure::NotInView);
     }
     let above: Vec<Vector3<f64>> = match fit_ground(&inside, cfg, rng) {
-        Some(pl) => inside
-            .iter()
-            .filter(|p| pl.normal.dot(p) - pl.d >= cfg.min_height_above_ground_m)
-            .copied()
-            .collect(),
+        Some(pl) => {
+            inside.iter().filter(|p| pl.normal.dot(p) - pl.d >= cfg.min_height_above_ground_m).copied().collect()
+        }
         None => inside,
     };
     let kept = remove_outliers(&above, cfg.outlier_radius_m, cfg.outlier_min_neighbours);
@@ -196,10 +191,8 @@ pub fn auto_target_box<R: Rng>(
         };
         ground_z.push(ground.d / ground.normal.z);
         let min_h = cfg.min_height_above_ground_m.max(cfg.ground_distance_m * 3.0);
-        let above: Vec<Vector3<f64>> = sample
-            .into_iter()
-            .filter(|p| ground.normal.dot(p) - ground.d >= min_h)
-            .collect();
+        let above: Vec<Vector3<f64>> =
+            sample.into_iter().filter(|p| ground.normal.dot(p) - ground.d >= min_h).collect();
         above_per_sweep.push(above);
     }
     // Connected components of occupied voxels (26-neighbourhood).
@@ -286,10 +279,7 @@ mod tests {
                 pts.push(Vector3::new(1.0 + i as f64 * 0.05, 1.0, 0.2 + j as f64 * 0.05));
             }
         }
-        let bx = WorldBox {
-            min: Vector3::new(-1.0, -1.0, -1.0),
-            max: Vector3::new(5.0, 5.0, 3.0),
-        };
+        let bx = WorldBox { min: Vector3::new(-1.0, -1.0, -1.0), max: Vector3::new(5.0, 5.0, 3.0) };
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let out = extract_target(&pts, &bx, &ExtractConfig::default(), &mut rng).unwrap();
         assert!(out.iter().all(|p| p.z > 0.1));

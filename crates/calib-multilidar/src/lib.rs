@@ -55,11 +55,10 @@ pub mod solve;
 pub mod ukf;
 
 pub use calibrator::{
-    Calibrator, Config, Estimate, InputCounts, Mode, Observability, Progress, Report, Residuals,
-    TargetRegion, Termination, Usage,
+    Calibrator, Config, Estimate, InputCounts, Mode, Observability, Progress, Report, Residuals, TargetRegion,
+    Termination, Usage,
 };
 pub use error::Error;
 pub use observation::{
-    Accepted, GnssMeasurement, ImuMeasurement, Observation, OdometryMeasurement, PoseMeasurement,
-    Rejected, Sweep,
+    Accepted, GnssMeasurement, ImuMeasurement, Observation, OdometryMeasurement, PoseMeasurement, Rejected, Sweep,
 };

@@ -3,9 +3,7 @@
 //! calib-core does not yet provide SE(3) helpers with the decoupled parameterisation used here;
 //! these are candidates for moving there (the lead decides).
 
-use nalgebra::{
-    Isometry3, Matrix3, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6,
-};
+use nalgebra::{Isometry3, Matrix3, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// Wraps an angle to (-pi, pi].
 pub(crate) fn wrap_angle(a: f64) -> f64 {
@@ -28,14 +26,7 @@ pub(crate) fn iso_from_vec(x: &Vector6<f64>) -> Isometry3<f64> {
 /// Inverse of [`iso_from_vec`].
 pub(crate) fn vec_from_iso(t: &Isometry3<f64>) -> Vector6<f64> {
     let w = t.rotation.scaled_axis();
-    Vector6::new(
-        t.translation.x,
-        t.translation.y,
-        t.translation.z,
-        w.x,
-        w.y,
-        w.z,
-    )
+    Vector6::new(t.translation.x, t.translation.y, t.translation.z, w.x, w.y, w.z)
 }
 
 /// Rotation from roll, pitch, yaw (rad): `Rz(yaw) * Ry(pitch) * Rx(roll)`.
@@ -48,11 +39,7 @@ pub(crate) fn sym_eigen_sorted(m: &Matrix3<f64>) -> (Vector3<f64>, Matrix3<f64>)
     let e = SymmetricEigen::new(*m);
     let mut idx = [0usize, 1, 2];
     idx.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
-    let vals = Vector3::new(
-        e.eigenvalues[idx[0]],
-        e.eigenvalues[idx[1]],
-        e.eigenvalues[idx[2]],
-    );
+    let vals = Vector3::new(e.eigenvalues[idx[0]], e.eigenvalues[idx[1]], e.eigenvalues[idx[2]]);
     let vecs = Matrix3::from_columns(&[
         e.eigenvectors.column(idx[0]).into_owned(),
         e.eigenvectors.column(idx[1]).into_owned(),
@@ -63,11 +50,7 @@ pub(crate) fn sym_eigen_sorted(m: &Matrix3<f64>) -> (Vector3<f64>, Matrix3<f64>)
 
 /// Integer voxel key of a point.
 pub(crate) fn voxel_key(p: &Vector3<f64>, cell: f64) -> (i64, i64, i64) {
-    (
-        (p.x / cell).floor() as i64,
-        (p.y / cell).floor() as i64,
-        (p.z / cell).floor() as i64,
-    )
+    ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64)
 }
 
 /// A uniform-grid spatial hash over a fixed point set, for radius queries.
@@ -108,8 +91,7 @@ impl Grid {
 /// Voxel-grid downsampling: the centroid of the points in each occupied voxel, sorted by key so
 /// the result does not depend on hash order.
 pub(crate) fn voxel_downsample(pts: &[Vector3<f64>], cell: f64) -> Vec<Vector3<f64>> {
-    let mut map: std::collections::HashMap<(i64, i64, i64), (Vector3<f64>, usize)> =
-        std::collections::HashMap::new();
+    let mut map: std::collections::HashMap<(i64, i64, i64), (Vector3<f64>, usize)> = std::collections::HashMap::new();
     for p in pts {
         let e = map.entry(voxel_key(p, cell)).or_insert((Vector3::zeros(), 0));
         e.0 += p;
@@ -128,11 +110,7 @@ pub(crate) fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
     let n = s.len();
-    if n % 2 == 1 {
-        s[n / 2]
-    } else {
-        0.5 * (s[n / 2 - 1] + s[n / 2])
-    }
+    if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
 }
 
 /// Robust normal of a local neighbourhood: (centroid, unit normal, eigenvalues ascending).

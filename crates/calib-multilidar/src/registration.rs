@@ -23,9 +23,7 @@
 
 use crate::Error;
 use crate::mathx::{Grid, iso_from_vec, vec_from_iso, voxel_downsample};
-use nalgebra::{
-    Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6,
-};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// Minimum points per view for a registration.
 pub const MIN_POINTS_PER_VIEW: usize = 10;
@@ -115,11 +113,7 @@ struct Acc {
 
 impl Acc {
     fn zero() -> Self {
-        Self {
-            lam: 0.0,
-            s1: Vector3::zeros(),
-            s3: Matrix3::zeros(),
-        }
+        Self { lam: 0.0, s1: Vector3::zeros(), s3: Matrix3::zeros() }
     }
 }
 
@@ -264,11 +258,7 @@ pub(crate) fn build_surfels(union: &[Vector3<f64>], spacing: f64, cfg: &Registra
         // Planar and not a mixture of faces: most of the neighbourhood on the plane.
         let on_plane = n_inl as f64 >= SURFEL_INLIER_FRACTION * nb.len() as f64;
         if n_inl >= MIN_SURFEL_POINTS && on_plane && ev[0] < cfg.planarity_ratio * ev[1] {
-            out.push(Surfel {
-                x,
-                n,
-                sigma_n: ev[0].sqrt().max(cfg.sigma_floor_m),
-            });
+            out.push(Surfel { x, n, sigma_n: ev[0].sqrt().max(cfg.sigma_floor_m) });
         }
     }
     out
@@ -358,20 +348,13 @@ pub fn register(
 ) -> Result<Registration, Error> {
     for (j, v) in views.iter().enumerate() {
         if v.len() < MIN_POINTS_PER_VIEW {
-            return Err(Error::TooFewPoints {
-                view: j,
-                min: MIN_POINTS_PER_VIEW,
-                got: v.len(),
-            });
+            return Err(Error::TooFewPoints { view: j, min: MIN_POINTS_PER_VIEW, got: v.len() });
         }
     }
     let thinned: Vec<Vec<Vector3<f64>>>;
     let views: &[Vec<Vector3<f64>>] = if views.iter().any(|v| v.len() > cfg.max_points_per_view) {
         let cap = cfg.max_points_per_view.max(MIN_POINTS_PER_VIEW);
-        thinned = views
-            .iter()
-            .map(|v| v.iter().step_by(v.len().div_ceil(cap).max(1)).copied().collect())
-            .collect();
+        thinned = views.iter().map(|v| v.iter().step_by(v.len().div_ceil(cap).max(1)).copied().collect()).collect();
         &thinned
     } else {
         views
@@ -380,19 +363,11 @@ pub fn register(
     let mut tr: Vec<Isometry3<f64>> = match start {
         Some(s) if s.len() == m => s.to_vec(),
         Some(s) => {
-            return Err(Error::LengthMismatch {
-                what: "registration start transforms",
-                got: s.len(),
-                expected: m,
-            });
+            return Err(Error::LengthMismatch { what: "registration start transforms", got: s.len(), expected: m });
         }
         None => vec![Isometry3::identity(); m],
     };
-    let all: Vec<Vector3<f64>> = views
-        .iter()
-        .zip(&tr)
-        .flat_map(|(v, t)| transform_pts(t, v))
-        .collect();
+    let all: Vec<Vector3<f64>> = views.iter().zip(&tr).flat_map(|(v, t)| transform_pts(t, v)).collect();
     let centroid = all.iter().sum::<Vector3<f64>>() / all.len().max(1) as f64;
     // A broad initial mixture does not need fine centres (and would cost K x N exponentials).
     let mut spacing = cfg.centre_spacing_m.max(cfg.sigma0_m / 2.0);

@@ -228,11 +228,7 @@ fn huber(s: &DMatrix<f64>, delta: f64) -> (f64, DMatrix<f64>) {
     for i in 0..m {
         for j in (i + 1)..m {
             let v = s[(i, j)];
-            let (c, wi) = if v <= delta {
-                (0.5 * v * v, 1.0)
-            } else {
-                (delta * v - 0.5 * delta * delta, delta / v)
-            };
+            let (c, wi) = if v <= delta { (0.5 * v * v, 1.0) } else { (delta * v - 0.5 * delta * delta, delta / v) };
             f += c;
             w[(i, j)] = wi;
             w[(j, i)] = wi;
@@ -242,12 +238,7 @@ fn huber(s: &DMatrix<f64>, delta: f64) -> (f64, DMatrix<f64>) {
 }
 
 /// Gauss-Newton normal equations `H`, gradient `g` of `1/2 sum_{i<j} w_ij |y_i - y_j|^2`.
-fn normal_equations(
-    y: &DMatrix<f64>,
-    jac: &DMatrix<f64>,
-    w: &DMatrix<f64>,
-    n: usize,
-) -> (DMatrix<f64>, DVector<f64>) {
+fn normal_equations(y: &DMatrix<f64>, jac: &DMatrix<f64>, w: &DMatrix<f64>, n: usize) -> (DMatrix<f64>, DVector<f64>) {
     let m = y.nrows();
     let d = DVector::from_iterator(m, (0..m).map(|i| w.row(i).sum()));
     let mut lap = -w.clone();
@@ -278,11 +269,8 @@ fn observable_basis(h: &DMatrix<f64>, m: usize, cfg: &SolveConfig) -> (DMatrix<f
     let mut drop = Vec::new();
     for i in 0..n {
         let l = e.eigenvalues[i];
-        let std = if l > 1e-12 * lmax && l > 0.0 {
-            cfg.registration_noise_m * (m as f64 / l).sqrt()
-        } else {
-            f64::INFINITY
-        };
+        let std =
+            if l > 1e-12 * lmax && l > 0.0 { cfg.registration_noise_m * (m as f64 / l).sqrt() } else { f64::INFINITY };
         if std <= cfg.max_observable_std_m {
             keep.push(e.eigenvectors.column(i).into_owned());
         } else {
@@ -290,11 +278,7 @@ fn observable_basis(h: &DMatrix<f64>, m: usize, cfg: &SolveConfig) -> (DMatrix<f
         }
     }
     let mk = |v: &[DVector<f64>]| {
-        if v.is_empty() {
-            DMatrix::zeros(n, 0)
-        } else {
-            DMatrix::from_columns(v)
-        }
+        if v.is_empty() { DMatrix::zeros(n, 0) } else { DMatrix::from_columns(v) }
     };
     (mk(&keep), mk(&drop))
 }
@@ -316,11 +300,7 @@ struct StageResult {
 
 fn clamp_params(x: &mut DVector<f64>, lever: f64, cfg: &SolveConfig) {
     for i in 0..x.len() {
-        let b = if i % 6 < 3 {
-            cfg.max_translation_m
-        } else {
-            cfg.max_rotation_rad * lever
-        };
+        let b = if i % 6 < 3 { cfg.max_translation_m } else { cfg.max_rotation_rad * lever };
         x[i] = x[i].clamp(-b, b);
     }
 }
@@ -335,11 +315,7 @@ fn lm_stage(
 ) -> StageResult {
     let mut x = x0.clone();
     if basis.ncols() == 0 {
-        return StageResult {
-            x,
-            iterations: 0,
-            converged: true,
-        };
+        return StageResult { x, iterations: 0, converged: true };
     }
     let mut mu = 1e-3;
     let mut converged = false;
@@ -384,11 +360,7 @@ fn lm_stage(
             break;
         }
     }
-    StageResult {
-        x,
-        iterations: it,
-        converged,
-    }
+    StageResult { x, iterations: it, converged }
 }
 
 /// Oriented-bounding-box corners of a point set (principal axes).
@@ -439,11 +411,7 @@ pub fn solve_two_stage(
     let mut count = vec![0usize; ns];
     for v in views {
         if v.sensor >= ns {
-            return Err(Error::LengthMismatch {
-                what: "sensor index of a view",
-                got: v.sensor,
-                expected: ns,
-            });
+            return Err(Error::LengthMismatch { what: "sensor index of a view", got: v.sensor, expected: ns });
         }
         count[v.sensor] += 1;
     }
@@ -462,18 +430,9 @@ pub fn solve_two_stage(
         }
     }
     let centre = corners.iter().sum::<Vector3<f64>>() / CORNERS as f64;
-    let dists: Vec<f64> = views
-        .iter()
-        .map(|v| (v.world_from_vehicle.translation.vector - centre).norm())
-        .collect();
+    let dists: Vec<f64> = views.iter().map(|v| (v.world_from_vehicle.translation.vector - centre).norm()).collect();
     let lever = crate::mathx::median(&dists).max(1.0);
-    let pb = Problem {
-        views,
-        corners: *corners,
-        lever,
-        rel_block: rel_block.clone(),
-        n,
-    };
+    let pb = Problem { views, corners: *corners, lever, rel_block: rel_block.clone(), n };
     let m = views.len();
     let all: Vec<usize> = (0..n).collect();
     let x0 = DVector::zeros(n);
@@ -503,11 +462,7 @@ pub fn solve_two_stage(
     let st1 = if cfg.solve_relative {
         lm_stage(&pb, &x0, &basis, &all, cfg)
     } else {
-        StageResult {
-            x: x0.clone(),
-            iterations: 0,
-            converged: true,
-        }
+        StageResult { x: x0.clone(), iterations: 0, converged: true }
     };
     // Stage 2: the common error alone, relative errors held.
     let free_d: Vec<usize> = (0..6).collect();
@@ -542,15 +497,8 @@ pub fn solve_two_stage(
         None => DMatrix::zeros(n, n),
     };
     let e = pb.errors(&xh);
-    let vfl: Vec<Isometry3<f64>> = (0..ns)
-        .map(|s| {
-            if active[s] {
-                e[s].inverse() * initial[s]
-            } else {
-                initial[s]
-            }
-        })
-        .collect();
+    let vfl: Vec<Isometry3<f64>> =
+        (0..ns).map(|s| if active[s] { e[s].inverse() * initial[s] } else { initial[s] }).collect();
     let prior = Matrix6::from_diagonal(&Vector6::new(
         prior_std.0.powi(2),
         prior_std.0.powi(2),

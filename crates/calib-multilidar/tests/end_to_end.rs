@@ -1,4 +1,5 @@
 //! End to end on synthetic drives: UKF poses, target extraction, joint registration, solve.
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)] // test helpers outside #[test] fns
 mod common;
 
 use calib_multilidar::{Calibrator, Config, Report, TargetRegion};
@@ -51,7 +52,10 @@ fn run_with(
             let (rr, tt) = common::s2s_err(est, &data.true_vehicle_from_lidar, s);
             let rel_e = est[0].inverse() * est[s];
             let rel_t = data.true_vehicle_from_lidar[0].inverse() * data.true_vehicle_from_lidar[s];
-            println!("   S2S 0-{s}: {rr:.3} deg {tt:.2} cm  dt(sensor-0 frame) {:.3?}", (rel_e.translation.vector - rel_t.translation.vector).map(|v| v * 100.0));
+            println!(
+                "   S2S 0-{s}: {rr:.3} deg {tt:.2} cm  dt(sensor-0 frame) {:.3?}",
+                (rel_e.translation.vector - rel_t.translation.vector).map(|v| v * 100.0)
+            );
         }
     }
     (rep, data)

@@ -1,4 +1,5 @@
 //! Spec B.9 check 1: with oracle registration the two-stage solve recovers the extrinsics.
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)] // test helpers outside #[test] fns
 mod common;
 
 use calib_multilidar::solve::{SolveConfig, ViewInput, solve_two_stage};
@@ -42,12 +43,19 @@ fn oracle_registration_u_turn_recovers_extrinsics() {
     .unwrap();
     let (r, t) = common::s2s_err(&out.vehicle_from_lidar, &data.true_vehicle_from_lidar, 1);
     let (r0, t0) = common::s2s_err(&data.initial_vehicle_from_lidar, &data.true_vehicle_from_lidar, 1);
-    println!("views {} S2S init {r0:.3} deg {t0:.2} cm -> {r:.5} deg {t:.4} cm; obs {:?}", views.len(), out.common_observable);
+    println!(
+        "views {} S2S init {r0:.3} deg {t0:.2} cm -> {r:.5} deg {t:.4} cm; obs {:?}",
+        views.len(),
+        out.common_observable
+    );
     // Oracle input is noise free: the spec's prototype reaches <= 0.001 deg / 0.03 cm.
     assert!(r < 0.01 && t < 0.1, "S2S {r} deg {t} cm");
     for s in 0..2 {
         let (rv, _) = common::err(&out.vehicle_from_lidar[s], &data.true_vehicle_from_lidar[s]);
-        println!("S2V sensor {s}: {rv:.4} deg  {:?}", common::rot_err_vec_deg(&out.vehicle_from_lidar[s], &data.true_vehicle_from_lidar[s]));
+        println!(
+            "S2V sensor {s}: {rv:.4} deg  {:?}",
+            common::rot_err_vec_deg(&out.vehicle_from_lidar[s], &data.true_vehicle_from_lidar[s])
+        );
         assert!(rv < 0.3, "S2V rotation sensor {s}: {rv} deg");
     }
     assert!(out.common_observable[3..].iter().all(|&b| b), "U-turn: all rotations observable");

@@ -1,4 +1,5 @@
 //! Spec B.9 check 3: the joint registration started at the truth must not drift.
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)] // test helpers outside #[test] fns
 mod common;
 
 use calib_multilidar::extract::{ExtractConfig, WorldBox, extract_target};
@@ -35,10 +36,18 @@ fn registration_started_at_truth_does_not_drift() {
         let reg = register(&views, None, cfg).unwrap();
         reg.model_from_world.iter().map(|t| t.rotation.angle().to_degrees()).fold(0.0, f64::max)
     };
-    let iso_only = RegistrationConfig { iterations_isotropic: 30, iterations_refine: 0, ..Default::default() };
+    let iso_only = RegistrationConfig {
+        iterations_isotropic: 30,
+        iterations_refine: 0,
+        max_points_per_view: 300,
+        ..Default::default()
+    };
     let refine = RegistrationConfig { iterations_isotropic: 0, iterations_refine: 10, ..Default::default() };
     let (w_iso, w_ref) = (worst_of(&iso_only), worst_of(&refine));
-    println!("views {}: worst rotation isotropic EM {w_iso:.3} deg, point-to-plane refinement {w_ref:.4} deg", views.len());
+    println!(
+        "views {}: worst rotation isotropic EM {w_iso:.3} deg, point-to-plane refinement {w_ref:.4} deg",
+        views.len()
+    );
     assert!(w_iso > 0.1, "the isotropic EM was expected to drift (spec B.10), got {w_iso} deg");
     assert!(w_ref < 0.05, "a view moved by {w_ref} deg");
 }

@@ -1,4 +1,5 @@
 //! Vehicle-pose filter: accuracy on the synthetic drive and NEES consistency.
+#![allow(clippy::unwrap_used, clippy::needless_range_loop)] // test helpers outside #[test] fns
 mod common;
 
 use calib_multilidar::ukf::{self, InitialState, Measurement, State, StateCov, UkfConfig};
@@ -17,7 +18,14 @@ fn smoothed_poses_track_the_synthetic_u_turn() {
     for p in &data.poses {
         let (r, pi, y) = p.world_from_vehicle.rotation.euler_angles();
         let t = p.world_from_vehicle.translation.vector;
-        let v = [pn.position_m.powi(2), pn.position_m.powi(2), pn.position_m.powi(2), pn.roll_pitch_rad.powi(2), pn.roll_pitch_rad.powi(2), pn.yaw_rad.powi(2)];
+        let v = [
+            pn.position_m.powi(2),
+            pn.position_m.powi(2),
+            pn.position_m.powi(2),
+            pn.roll_pitch_rad.powi(2),
+            pn.roll_pitch_rad.powi(2),
+            pn.yaw_rad.powi(2),
+        ];
         meas.push(Measurement {
             time_s: p.time_s,
             rows: vec![ukf::PX, ukf::PY, ukf::PZ, ukf::PHI, ukf::THETA, ukf::PSI],
@@ -60,12 +68,14 @@ fn filter_and_smoother_are_consistent() {
     let mut nees_f = Vec::new();
     let mut nees_s = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(42);
-    let mut gauss = |rng: &mut ChaCha8Rng| -> f64 { StandardNormal.sample(rng) };
+    let gauss = |rng: &mut ChaCha8Rng| -> f64 { StandardNormal.sample(rng) };
     for _ in 0..runs {
         let mut x = State::zeros();
         x[ukf::V] = 2.0;
         x[ukf::W] = 0.1;
-        let p0 = StateCov::from_diagonal(&nalgebra::SVector::<f64, 8>::from_column_slice(&[0.01, 0.01, 1e-4, 0.01, 1e-4, 0.01, 1e-4, 1e-4]));
+        let p0 = StateCov::from_diagonal(&nalgebra::SVector::<f64, 8>::from_column_slice(&[
+            0.01, 0.01, 1e-4, 0.01, 1e-4, 0.01, 1e-4, 1e-4,
+        ]));
         // Initial estimate drawn from the initial covariance around the truth.
         let l0 = p0.cholesky().unwrap().l();
         let e0 = l0 * State::from_fn(|_, _| gauss(&mut rng));

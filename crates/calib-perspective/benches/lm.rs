@@ -11,14 +11,22 @@ use rand_chacha::ChaCha8Rng;
 fn calibrator(kind: FieldCameraKind, model: FieldModel, n: usize) -> Calibrator {
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     let sc = random_scene(kind, n, 640, 480, &mut rng);
-    let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
+    let noise =
+        FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
     let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap_or_else(|e| panic!("{e}"));
     for f in sc.fields(160, 120, &noise, &mut rng) {
         let o = FieldObservation {
             stamp_ns: 0,
             image_width: 640,
             image_height: 480,
-            fields: PerspectiveFields { width: f.width, height: f.height, up: f.up, latitude: f.latitude, up_confidence: f.up_confidence, latitude_confidence: f.latitude_confidence },
+            fields: PerspectiveFields {
+                width: f.width,
+                height: f.height,
+                up: f.up,
+                latitude: f.latitude,
+                up_confidence: f.up_confidence,
+                latitude_confidence: f.latitude_confidence,
+            },
             gravity_prior: None,
             effective_samples: None,
         };
@@ -28,7 +36,9 @@ fn calibrator(kind: FieldCameraKind, model: FieldModel, n: usize) -> Calibrator 
 }
 
 fn bench(c: &mut Criterion) {
-    for (kind, model) in [(FieldCameraKind::Pinhole, FieldModel::Pinhole), (FieldCameraKind::Division, FieldModel::Division)] {
+    for (kind, model) in
+        [(FieldCameraKind::Pinhole, FieldModel::Pinhole), (FieldCameraKind::Division, FieldModel::Division)]
+    {
         let mut g = c.benchmark_group(format!("lm_iteration_{}", model.name()));
         for n in [1usize, 16, 64] {
             let cal = calibrator(kind, model, n);
@@ -45,5 +55,21 @@ fn bench(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench);
+fn bench_classical(c: &mut Criterion) {
+    use calib_core::camera::{Camera, Pinhole};
+    use calib_perspective::classical::{ClassicalConfig, GrayImage, extract_fields};
+    use calib_synth::perspective::{camera_from_world, render_manhattan};
+    let f = 240.0 / 30f64.to_radians().tan();
+    let cam: Camera = Pinhole { fx: f, fy: f, cx: 319.5, cy: 239.5 }.into();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let img = render_manhattan(&cam, &camera_from_world(0.1, 0.2, 0.6), 640, 480, 60, &mut rng);
+    let img = GrayImage::from_u8(640, 480, &img).unwrap_or_else(|e| panic!("{e}"));
+    let cfg = ClassicalConfig::default();
+    let mut g = c.benchmark_group("classical_extraction");
+    g.sample_size(10);
+    g.bench_function("640x480", |b| b.iter(|| extract_fields(&img, &cfg, &mut ChaCha8Rng::seed_from_u64(1))));
+    g.finish();
+}
+
+criterion_group!(benches, bench, bench_classical);
 criterion_main!(benches);

@@ -2,6 +2,7 @@
 //! 80x60 fields of a 640x480 image, all four models, N = 1 and 5 views.
 //!
 //! `cargo run --release -p calib-perspective --example accuracy -- [seeds]`
+#![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
 use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields, RobustLoss};
 use calib_synth::perspective::{FieldCameraKind, FieldNoise, SynthFields, random_scene};
 use rand::SeedableRng;
@@ -39,7 +40,8 @@ fn main() {
         _ => RobustLoss::Huber { k: 1.0 },
     };
     println!("loss {loss:?}");
-    let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
+    let noise =
+        FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
     for (kind, model) in [
         (FieldCameraKind::Pinhole, FieldModel::Pinhole),
         (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial),
@@ -77,9 +79,15 @@ fn main() {
             println!(
                 "{:13} N={n}: vfov<1° {succ}/{seeds}, views with gravity>=1° {gbad} (unobservable {fails})  vfov err median {:.4}° p90 {:.4}° max {:.3}°  gravity err median {:.4}° p90 {:.4}° max {:.3}°  |dk| median {:.4}  iters median {}  predicted sigma_vfov median {:.4}°",
                 model.name(),
-                pct(&mut ev.clone(), 0.5), pct(&mut ev.clone(), 0.9), pct(&mut ev, 1.0),
-                pct(&mut eg.clone(), 0.5), pct(&mut eg.clone(), 0.9), pct(&mut eg, 1.0),
-                pct(&mut ek, 0.5), pct(&mut it, 0.5), pct(&mut sv, 0.5)
+                pct(&mut ev.clone(), 0.5),
+                pct(&mut ev.clone(), 0.9),
+                pct(&mut ev, 1.0),
+                pct(&mut eg.clone(), 0.5),
+                pct(&mut eg.clone(), 0.9),
+                pct(&mut eg, 1.0),
+                pct(&mut ek, 0.5),
+                pct(&mut it, 0.5),
+                pct(&mut sv, 0.5)
             );
         }
     }

@@ -2,9 +2,10 @@
 //! draws; prints bias, empirical spread and the mean predicted σ of vfov, gravity and k.
 //!
 //! `cargo run --release -p calib-perspective --example mc_covariance -- [draws] [outlier_fraction] [model]`
+#![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
 use calib_core::camera::{Camera, Division, Pinhole, up_from_roll_pitch};
 use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
-use calib_synth::perspective::{FieldNoise, perspective_fields};
+use calib_synth::perspective::{FieldGrid, FieldNoise, perspective_fields};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -21,18 +22,32 @@ fn main() {
         (pin.into(), FieldModel::Pinhole)
     };
     let ups = [up_from_roll_pitch(0.17, 0.35), up_from_roll_pitch(-0.3, -0.2)];
-    let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: outl };
+    let noise =
+        FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: outl };
     let (mut ev, mut eg, mut ek, mut sv, mut sg, mut sk) = (vec![], vec![], vec![], vec![], vec![], vec![]);
     for d in 0..draws {
         let mut rng = ChaCha8Rng::seed_from_u64(1000 + d);
         let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap();
         for u in &ups {
-            let fl = perspective_fields(&cam, u, 640, 480, 80, 60, &noise, &mut rng);
+            let fl = perspective_fields(
+                &cam,
+                u,
+                &FieldGrid { image_width: 640, image_height: 480, field_width: 80, field_height: 60 },
+                &noise,
+                &mut rng,
+            );
             cal.push(&FieldObservation {
                 stamp_ns: 0,
                 image_width: 640,
                 image_height: 480,
-                fields: PerspectiveFields { width: fl.width, height: fl.height, up: fl.up, latitude: fl.latitude, up_confidence: fl.up_confidence, latitude_confidence: fl.latitude_confidence },
+                fields: PerspectiveFields {
+                    width: fl.width,
+                    height: fl.height,
+                    up: fl.up,
+                    latitude: fl.latitude,
+                    up_confidence: fl.up_confidence,
+                    latitude_confidence: fl.latitude_confidence,
+                },
                 gravity_prior: None,
                 effective_samples: None,
             })

@@ -2,6 +2,7 @@
 //! criterion's wall-clock figures are inflated by other processes.
 //!
 //! `cargo run --release -p calib-perspective --example timing -- [views] [iterations] [division]`
+#![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
 use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
 use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
 use rand::SeedableRng;
@@ -21,17 +22,29 @@ fn main() {
     let n: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(16);
     let iters: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(20);
     let division = a.next().as_deref() == Some("division");
-    let (kind, model) = if division { (FieldCameraKind::Division, FieldModel::Division) } else { (FieldCameraKind::Pinhole, FieldModel::Pinhole) };
+    let (kind, model) = if division {
+        (FieldCameraKind::Division, FieldModel::Division)
+    } else {
+        (FieldCameraKind::Pinhole, FieldModel::Pinhole)
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     let sc = random_scene(kind, n, 640, 480, &mut rng);
-    let noise = FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
+    let noise =
+        FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
     let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap();
     for f in sc.fields(160, 120, &noise, &mut rng) {
         cal.push(&FieldObservation {
             stamp_ns: 0,
             image_width: 640,
             image_height: 480,
-            fields: PerspectiveFields { width: f.width, height: f.height, up: f.up, latitude: f.latitude, up_confidence: f.up_confidence, latitude_confidence: f.latitude_confidence },
+            fields: PerspectiveFields {
+                width: f.width,
+                height: f.height,
+                up: f.up,
+                latitude: f.latitude,
+                up_confidence: f.up_confidence,
+                latitude_confidence: f.latitude_confidence,
+            },
             gravity_prior: None,
             effective_samples: None,
         })
@@ -53,5 +66,10 @@ fn main() {
     );
     let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
     let r = cal.solve().unwrap();
-    println!("full solve: {:.1} ms CPU ({:.1} ms wall), {} iterations", (cpu_seconds() - c0) * 1e3, t0.elapsed().as_secs_f64() * 1e3, r.iterations);
+    println!(
+        "full solve: {:.1} ms CPU ({:.1} ms wall), {} iterations",
+        (cpu_seconds() - c0) * 1e3,
+        t0.elapsed().as_secs_f64() * 1e3,
+        r.iterations
+    );
 }

@@ -89,13 +89,7 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
         ("latitude_confidence", f.latitude_confidence.len()),
     ] {
         if got != n || n == 0 {
-            return Err(Error::FieldBufferSize {
-                what,
-                got,
-                expected: n,
-                width: f.width,
-                height: f.height,
-            });
+            return Err(Error::FieldBufferSize { what, got, expected: n, width: f.width, height: f.height });
         }
     }
     let sx = obs.image_width as f64 / f.width as f64;
@@ -122,7 +116,8 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
             let (mut cu, mut cl) = (f.up_confidence[i], f.latitude_confidence[i]);
             let norm = (ux * ux + uy * uy).sqrt();
             let up_ok = norm.is_finite() && norm > 1e-6 && cu.is_finite() && cu > 0.0;
-            let lat_ok = lat.is_finite() && lat.abs() <= 1.5708 && cl.is_finite() && cl > 0.0;
+            let lat_ok =
+                lat.is_finite() && lat.abs() <= std::f32::consts::FRAC_PI_2 * 1.00001 && cl.is_finite() && cl > 0.0;
             if !(ux.is_finite() && uy.is_finite() && lat.is_finite() && cu.is_finite() && cl.is_finite()) {
                 non_finite += 1;
             }
@@ -152,12 +147,7 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
         }
     }
     if px.len() < MIN_PIXELS {
-        return Err(Error::TooFewPixels {
-            valid: px.len(),
-            min: MIN_PIXELS,
-            non_finite,
-            zero_confidence,
-        });
+        return Err(Error::TooFewPixels { valid: px.len(), min: MIN_PIXELS, non_finite, zero_confidence });
     }
     let up_prior = match obs.gravity_prior {
         Some(g) => {
@@ -176,11 +166,7 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
     let inflation = match obs.effective_samples {
         Some(e) if e.is_finite() && e > 0.0 => (px.len() as f64 / e).max(1.0),
         Some(e) => {
-            return Err(Error::InvalidConfig {
-                field: "effective_samples",
-                value: e,
-                why: "must be finite and > 0",
-            });
+            return Err(Error::InvalidConfig { field: "effective_samples", value: e, why: "must be finite and > 0" });
         }
         None => 1.0,
     };

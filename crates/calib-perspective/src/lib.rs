@@ -49,7 +49,9 @@ mod solver;
 pub(crate) mod sphere;
 pub mod stream;
 
-use calib_core::camera::{Camera, CameraModel, Division, Pinhole, SimpleRadial, Ucm, field_at, roll_pitch_from_up, up_from_roll_pitch};
+use calib_core::camera::{
+    Camera, CameraModel, Division, Pinhole, SimpleRadial, Ucm, field_at, roll_pitch_from_up, up_from_roll_pitch,
+};
 use nalgebra::{DMatrix, Vector2, Vector3};
 
 pub use calib_core::robust::RobustLoss;
@@ -352,7 +354,8 @@ pub(crate) fn validate(cfg: &Config) -> Result<(), Error> {
         RobustLoss::Trivial => {}
         RobustLoss::Huber { k: t } | RobustLoss::Cauchy { c: t } | RobustLoss::Tukey { c: t } => pos("loss scale", t)?,
     }
-    if let Some(RobustLoss::Huber { k: t } | RobustLoss::Cauchy { c: t } | RobustLoss::Tukey { c: t }) = cfg.refine_loss {
+    if let Some(RobustLoss::Huber { k: t } | RobustLoss::Cauchy { c: t } | RobustLoss::Tukey { c: t }) = cfg.refine_loss
+    {
         pos("refine_loss scale", t)?;
     }
     pos("cost_tolerance", cfg.cost_tolerance)?;
@@ -427,7 +430,12 @@ impl Calibrator {
         if let Some((w, h)) = self.image
             && (w, h) != (obs.image_width, obs.image_height)
         {
-            return Err(Error::ImageSizeChanged { width: w, height: h, got_width: obs.image_width, got_height: obs.image_height });
+            return Err(Error::ImageSizeChanged {
+                width: w,
+                height: h,
+                got_width: obs.image_width,
+                got_height: obs.image_height,
+            });
         }
         let c = principal_point(&self.cfg, obs.image_width, obs.image_height);
         let v = fields::prepare(obs, c)?;
@@ -486,7 +494,12 @@ pub(crate) fn merge_priors(a: Option<IntrinsicsPrior>, b: Option<IntrinsicsPrior
     match (a, b) {
         (None, x) | (x, None) => x,
         (Some((ma, ia)), Some((mb, ib))) => {
-            let info = nalgebra::Matrix2::new(ia[0][0] + ib[0][0], ia[0][1] + ib[0][1], ia[1][0] + ib[1][0], ia[1][1] + ib[1][1]);
+            let info = nalgebra::Matrix2::new(
+                ia[0][0] + ib[0][0],
+                ia[0][1] + ib[0][1],
+                ia[1][0] + ib[1][0],
+                ia[1][1] + ib[1][1],
+            );
             let rhs = nalgebra::Matrix2::new(ia[0][0], ia[0][1], ia[1][0], ia[1][1]) * Vector2::new(ma[0], ma[1])
                 + nalgebra::Matrix2::new(ib[0][0], ib[0][1], ib[1][0], ib[1][1]) * Vector2::new(mb[0], mb[1]);
             let mean = if info[(1, 1)] > 0.0 {
@@ -512,11 +525,10 @@ fn init_candidates(cfg: &Config, st: &Settings, views: &[View], w: u32, h: u32) 
             if let Some((u, _)) = v.up_prior {
                 return u;
             }
-            let centre = v
-                .px
-                .iter()
-                .filter(|p| p.c_up > 0.0)
-                .min_by(|a, b| (a.dx * a.dx + a.dy * a.dy).total_cmp(&(b.dx * b.dx + b.dy * b.dy)));
+            let centre =
+                v.px.iter()
+                    .filter(|p| p.c_up > 0.0)
+                    .min_by(|a, b| (a.dx * a.dx + a.dy * a.dy).total_cmp(&(b.dx * b.dx + b.dy * b.dy)));
             let roll = centre.map_or(0.0, |p| (-p.up[0] as f64).atan2(-p.up[1] as f64)).clamp(-quarter, quarter);
             let lat = |sel: &dyn Fn(&fields::Px) -> f32| {
                 v.px.iter().filter(|p| p.c_lat > 0.0).min_by(|a, b| sel(a).total_cmp(&sel(b)))
@@ -538,8 +550,10 @@ fn init_candidates(cfg: &Config, st: &Settings, views: &[View], w: u32, h: u32) 
         })
         .collect();
     f_heur.sort_by(f64::total_cmp);
-    let f_h = cfg.focal_prior.map(|p| p.focal_px).or_else(|| f_heur.get(f_heur.len() / 2).copied()).unwrap_or(f_trivial);
-    let level: Vec<Vector3<f64>> = views.iter().map(|v| v.up_prior.map_or(up_from_roll_pitch(0.0, 0.0), |p| p.0)).collect();
+    let f_h =
+        cfg.focal_prior.map(|p| p.focal_px).or_else(|| f_heur.get(f_heur.len() / 2).copied()).unwrap_or(f_trivial);
+    let level: Vec<Vector3<f64>> =
+        views.iter().map(|v| v.up_prior.map_or(up_from_roll_pitch(0.0, 0.0), |p| p.0)).collect();
     let mk = |ups: &Vec<Vector3<f64>>, f: f64| State { ups: ups.clone(), l: clamp_l(f), k: k0 };
     match cfg.init {
         Init::Trivial => vec![("trivial", mk(&level, f_trivial))],
@@ -582,7 +596,7 @@ pub(crate) fn solve_views(
         None => {
             let cands = init_candidates(cfg, &st, views, w, h);
             if cands.len() == 1 {
-                cands.into_iter().next().map(|(n, s)| (n, s)).ok_or(Error::NoViews)?
+                cands.into_iter().next().ok_or(Error::NoViews)?
             } else {
                 // Starts are compared on a strided subsample of each view (cheap, and the
                 // ranking of basins does not need every pixel).
@@ -689,7 +703,13 @@ fn finish(
                 .zip(&s.ups)
                 .map(|(v, u)| {
                     let (roll, pitch) = roll_pitch_from_up(u);
-                    ViewEstimate { stamp_ns: v.stamp_ns, up_in_camera: *u, gravity_in_camera: -u, roll_rad: roll, pitch_rad: pitch }
+                    ViewEstimate {
+                        stamp_ns: v.stamp_ns,
+                        up_in_camera: *u,
+                        gravity_in_camera: -u,
+                        roll_rad: roll,
+                        pitch_rad: pitch,
+                    }
                 })
                 .collect(),
         },
@@ -714,7 +734,12 @@ fn observability(cfg: &Config, hm: &DMatrix<f64>, n: usize, p: usize) -> Observa
         let e = nalgebra::SymmetricEigen::new(hgg);
         let (lo, hi) = (e.eigenvalues.min(), e.eigenvalues.max());
         let Some(gi) = hgg.try_inverse().filter(|_| hi > 0.0 && lo > thr * thr * hi) else {
-            return Observability::GravityUnobservable { view: i, reason: format!("view {i}: its fields do not constrain both gravity angles (information eigenvalues {lo:.3e}, {hi:.3e})") };
+            return Observability::GravityUnobservable {
+                view: i,
+                reason: format!(
+                    "view {i}: its fields do not constrain both gravity angles (information eigenvalues {lo:.3e}, {hi:.3e})"
+                ),
+            };
         };
         let hgc = hm.view((2 * i, 2 * n), (2, p)).into_owned();
         s -= hgc.transpose() * gi * hgc;
@@ -733,7 +758,9 @@ fn observability(cfg: &Config, hm: &DMatrix<f64>, n: usize, p: usize) -> Observa
             };
         }
         return Observability::DistortionUnobservable {
-            reason: format!("the distortion parameter is not determined (normalised marginal information {lmin:.2e}); add views with more pitch variety or a distortion prior"),
+            reason: format!(
+                "the distortion parameter is not determined (normalised marginal information {lmin:.2e}); add views with more pitch variety or a distortion prior"
+            ),
         };
     }
     Observability::Observable
@@ -757,7 +784,9 @@ fn residual_stats(st: &Settings, views: &[View], s: &State) -> ResidualStats {
     for (v, u) in views.iter().zip(&s.ups) {
         let fr = model::UpFrame::new(*u, &sphere::tangent_basis(u));
         for p in &v.px {
-            let Some(e) = model::eval_pixel(st.model, p.dx as f64 * inv_f, p.dy as f64 * inv_f, s.k, &fr, false) else { continue };
+            let Some(e) = model::eval_pixel(st.model, p.dx as f64 * inv_f, p.dy as f64 * inv_f, s.k, &fr, false) else {
+                continue;
+            };
             if p.c_up > 0.0 {
                 let (ox, oy) = (p.up[0] as f64, p.up[1] as f64);
                 let ang = (ox * e.up[1] - oy * e.up[0]).atan2(ox * e.up[0] + oy * e.up[1]).abs();
@@ -773,7 +802,9 @@ fn residual_stats(st: &Settings, views: &[View], s: &State) -> ResidualStats {
             }
         }
     }
-    let rms = |v: &[f64]| if v.is_empty() { f64::NAN } else { (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt() };
+    let rms = |v: &[f64]| {
+        if v.is_empty() { f64::NAN } else { (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt() }
+    };
     let frac = |a: usize, v: &[f64]| if v.is_empty() { f64::NAN } else { a as f64 / v.len() as f64 };
     ResidualStats {
         up_rms_deg: rms(&ue),

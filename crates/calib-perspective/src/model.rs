@@ -56,10 +56,7 @@ pub(crate) struct UpFrame {
 
 impl UpFrame {
     pub fn new(u: Vector3<f64>, b: &Matrix3x2<f64>) -> Self {
-        Self {
-            u,
-            bc: [[b[(0, 0)], b[(1, 0)], b[(2, 0)]], [b[(0, 1)], b[(1, 1)], b[(2, 1)]]],
-        }
+        Self { u, bc: [[b[(0, 0)], b[(1, 0)], b[(2, 0)]], [b[(0, 1)], b[(1, 1)], b[(2, 1)]]] }
     }
 }
 
@@ -93,14 +90,8 @@ fn dot3(a: &[f64; 3], b: &Vector3<f64>) -> f64 {
 /// Jacobians. `None` where the pixel is outside the model's domain or the up vector is
 /// undefined.
 #[inline(always)]
-pub(crate) fn eval_pixel(
-    model: FieldModel,
-    x: f64,
-    y: f64,
-    k: f64,
-    fr: &UpFrame,
-    jac: bool,
-) -> Option<PixelField> {
+#[allow(clippy::needless_range_loop)] // indices mirror the matrix formulas of the spec
+pub(crate) fn eval_pixel(model: FieldModel, x: f64, y: f64, k: f64, fr: &UpFrame, jac: bool) -> Option<PixelField> {
     let u = &fr.u;
     let (ux, uy, uz) = (u.x, u.y, u.z);
     let mut out = PixelField::default();
@@ -129,10 +120,7 @@ pub(crate) fn eval_pixel(
                 let (mx, my) = (x * s, y * s);
                 let r2 = r * r;
                 let a = 1.0 + k * r2;
-                let d = [
-                    [a + 2.0 * k * mx * mx, 2.0 * k * mx * my],
-                    [2.0 * k * mx * my, a + 2.0 * k * my * my],
-                ];
+                let d = [[a + 2.0 * k * mx * mx, 2.0 * k * mx * my], [2.0 * k * mx * my, a + 2.0 * k * my * my]];
                 let den = 1.0 + 3.0 * k * r2;
                 let fl = -a / den;
                 let fk = -r2 / den;
@@ -175,12 +163,10 @@ pub(crate) fn eval_pixel(
                         ],
                     ];
                     for row in 0..2 {
-                        dv[row][2 + idx] = dd[row][0] * wx + dd[row][1] * wy
-                            - uz * (d[row][0] * dmx + d[row][1] * dmy);
+                        dv[row][2 + idx] = dd[row][0] * wx + dd[row][1] * wy - uz * (d[row][0] * dmx + d[row][1] * dmy);
                     }
                     // d sinφ = (u − sinφ b)·dX / |X|, dX = (dm, 0).
-                    out.j_lat[2 + idx] =
-                        ((ux - out.sin_lat * b[0]) * dmx + (uy - out.sin_lat * b[1]) * dmy) * inv;
+                    out.j_lat[2 + idx] = ((ux - out.sin_lat * b[0]) * dmx + (uy - out.sin_lat * b[1]) * dmy) * inv;
                 }
             }
         }
@@ -201,10 +187,7 @@ pub(crate) fn eval_pixel(
             if jac {
                 // dv/du = [I + (2k/q) m mᵀ | −m/q]
                 let g = 2.0 * k / q;
-                let a = [
-                    [1.0 + g * x * x, g * x * y, -x / q],
-                    [g * x * y, 1.0 + g * y * y, -y / q],
-                ];
+                let a = [[1.0 + g * x * x, g * x * y, -x / q], [g * x * y, 1.0 + g * y * y, -y / q]];
                 for c in 0..2 {
                     let bc = &fr.bc[c];
                     for (row, ar) in a.iter().enumerate() {
@@ -270,7 +253,7 @@ pub(crate) fn eval_pixel(
         }
     }
     let nv = (v[0] * v[0] + v[1] * v[1]).sqrt();
-    if !(nv > MIN_UP_NORM) {
+    if nv.is_nan() || nv <= MIN_UP_NORM {
         return None;
     }
     let inv = 1.0 / nv;
@@ -278,10 +261,7 @@ pub(crate) fn eval_pixel(
     out.up = [ox, oy];
     if jac {
         // N(v) = (I − û ûᵀ)/|v|
-        let n = [
-            [(1.0 - ox * ox) * inv, -ox * oy * inv],
-            [-ox * oy * inv, (1.0 - oy * oy) * inv],
-        ];
+        let n = [[(1.0 - ox * ox) * inv, -ox * oy * inv], [-ox * oy * inv, (1.0 - oy * oy) * inv]];
         for c in 0..4 {
             out.j_up[0][c] = n[0][0] * dv[0][c] + n[0][1] * dv[1][c];
             out.j_up[1][c] = n[1][0] * dv[0][c] + n[1][1] * dv[1][c];
@@ -294,16 +274,21 @@ pub(crate) fn eval_pixel(
 mod tests {
     use super::*;
     use crate::sphere::{sphere_plus, tangent_basis};
-    use calib_core::camera::{
-        Camera, Division, Pinhole, SimpleRadial, Ucm, field_at, up_from_roll_pitch,
-    };
+    use calib_core::camera::{Camera, Division, Pinhole, SimpleRadial, Ucm, field_at, up_from_roll_pitch};
     use nalgebra::{Vector2, Vector3};
 
     fn frame(u: Vector3<f64>) -> UpFrame {
         UpFrame::new(u, &tangent_basis(&u))
     }
 
-    fn eval_at(model: FieldModel, px: (f64, f64), c: (f64, f64), l: f64, k: f64, u: Vector3<f64>) -> Option<PixelField> {
+    fn eval_at(
+        model: FieldModel,
+        px: (f64, f64),
+        c: (f64, f64),
+        l: f64,
+        k: f64,
+        u: Vector3<f64>,
+    ) -> Option<PixelField> {
         let f = l.exp();
         eval_pixel(model, (px.0 - c.0) / f, (px.1 - c.1) / f, k, &frame(u), true)
     }
@@ -370,7 +355,11 @@ mod tests {
                     let (p, m) = (at(h), at(-h));
                     for r in 0..2 {
                         let num = (p.up[r] - m.up[r]) / (2.0 * h);
-                        assert!((num - a.j_up[r][col]).abs() < 1e-6, "{model:?} up[{r}] col {col}: {num} vs {}", a.j_up[r][col]);
+                        assert!(
+                            (num - a.j_up[r][col]).abs() < 1e-6,
+                            "{model:?} up[{r}] col {col}: {num} vs {}",
+                            a.j_up[r][col]
+                        );
                     }
                     let num = (p.sin_lat - m.sin_lat) / (2.0 * h);
                     assert!((num - a.j_lat[col]).abs() < 1e-6, "{model:?} lat col {col}: {num} vs {}", a.j_lat[col]);

@@ -60,7 +60,6 @@ pub enum Termination {
     MaxIterations,
 }
 
-
 /// Model of a const-generic tag (lets the compiler drop the other models' branches).
 #[inline(always)]
 const fn model_of<const M: u8>() -> FieldModel {
@@ -120,7 +119,15 @@ impl Settings {
         }
     }
 
-    fn lin_view_n<const N: usize, const M: u8>(&self, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool, meat: bool) -> ViewLin {
+    fn lin_view_n<const N: usize, const M: u8>(
+        &self,
+        v: &View,
+        u: &Vector3<f64>,
+        l: f64,
+        k: f64,
+        jac: bool,
+        meat: bool,
+    ) -> ViewLin {
         let b = tangent_basis(u);
         let fr = UpFrame::new(*u, &b);
         let inv_f = (-l).exp();
@@ -246,26 +253,25 @@ impl Settings {
     }
 
     pub fn cost(&self, views: &[View], s: &State) -> f64 {
-        let data: f64 = views
-            .iter()
-            .zip(&s.ups)
-            .map(|(v, u)| self.lin_view(v, u, s.l, s.k, false, false).cost)
-            .sum();
+        let data: f64 = views.iter().zip(&s.ups).map(|(v, u)| self.lin_view(v, u, s.l, s.k, false, false).cost).sum();
         data + self.intrinsics_prior(s.l, s.k).0
     }
 
     pub fn build(&self, views: &[View], s: &State, meat: bool) -> (f64, Vec<ViewLin>) {
-        let lins: Vec<ViewLin> = views
-            .iter()
-            .zip(&s.ups)
-            .map(|(v, u)| self.lin_view(v, u, s.l, s.k, true, meat))
-            .collect();
+        let lins: Vec<ViewLin> =
+            views.iter().zip(&s.ups).map(|(v, u)| self.lin_view(v, u, s.l, s.k, true, meat)).collect();
         let cost = lins.iter().map(|l| l.cost).sum::<f64>() + self.intrinsics_prior(s.l, s.k).0;
         (cost, lins)
     }
 
     /// Damped Schur-complement step. `fixed_intrinsics`: gravity only. `None` if singular.
-    pub fn step(&self, lins: &[ViewLin], s: &State, lam: f64, fixed_intrinsics: bool) -> Option<(Vec<Vector2<f64>>, [f64; 2])> {
+    pub fn step(
+        &self,
+        lins: &[ViewLin],
+        s: &State,
+        lam: f64,
+        fixed_intrinsics: bool,
+    ) -> Option<(Vec<Vector2<f64>>, [f64; 2])> {
         let p = self.p();
         let damp = |d: f64| d + (lam * d).max(1e-9);
         let (_, hp, gp) = self.intrinsics_prior(s.l, s.k);
@@ -317,18 +323,20 @@ impl Settings {
         State {
             ups: s.ups.iter().zip(dg).map(|(u, d)| sphere_plus(u, d)).collect(),
             l: (s.l + dc[0]).clamp(self.l_range.0, self.l_range.1),
-            k: if self.p() == 2 {
-                (s.k + dc[1]).clamp(self.k_range.0, self.k_range.1)
-            } else {
-                s.k
-            },
+            k: if self.p() == 2 { (s.k + dc[1]).clamp(self.k_range.0, self.k_range.1) } else { s.k },
         }
     }
 
     /// Accept/reject Marquardt from `s0`. Returns (state, cost, iterations, termination).
     /// The candidate is linearised together with its cost (one pass over the pixels per
     /// iteration; a rejected step wastes its Jacobians, accepted ones are the rule).
-    pub fn lm(&self, views: &[View], s0: State, max_iterations: usize, fixed_intrinsics: bool) -> (State, f64, usize, Termination) {
+    pub fn lm(
+        &self,
+        views: &[View],
+        s0: State,
+        max_iterations: usize,
+        fixed_intrinsics: bool,
+    ) -> (State, f64, usize, Termination) {
         let mut s = s0;
         let (mut cost, mut lins) = self.build(views, &s, false);
         let mut lam = self.lambda0;
@@ -374,7 +382,11 @@ impl Settings {
 
     /// Dense joint Gauss–Newton matrix H, sandwich bread B and meat M in (δ per view, ℓ, k),
     /// undamped, with intrinsics priors; view meats are multiplied by the view's inflation.
-    pub fn joint_matrices(&self, views: &[View], s: &State) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<ViewLin>) {
+    pub fn joint_matrices(
+        &self,
+        views: &[View],
+        s: &State,
+    ) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<ViewLin>) {
         let (_, lins) = self.build(views, s, true);
         let p = self.p();
         let n = views.len();

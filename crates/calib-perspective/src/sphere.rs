@@ -7,11 +7,7 @@ use nalgebra::{Matrix3, Matrix3x2, Vector2, Vector3};
 fn householder(x: &Vector3<f64>) -> (Vector3<f64>, f64) {
     let sigma = (x.x * x.x + x.y * x.y).max(1e-14);
     let nrm = x.norm();
-    let vp = if x.z < 0.0 {
-        x.z - nrm
-    } else {
-        -sigma / (x.z + nrm)
-    };
+    let vp = if x.z < 0.0 { x.z - nrm } else { -sigma / (x.z + nrm) };
     let beta = 2.0 * vp * vp / (sigma + vp * vp);
     (Vector3::new(x.x / vp, x.y / vp, 1.0), beta)
 }
@@ -40,11 +36,7 @@ mod tests {
 
     #[test]
     fn chart_is_orthonormal_and_moves_by_the_geodesic_angle() {
-        for u in [
-            Vector3::new(0.1, -0.9, 0.3),
-            Vector3::new(-0.5, -0.5, -0.7),
-            Vector3::new(0.0, -1.0, 0.0),
-        ] {
+        for u in [Vector3::new(0.1, -0.9, 0.3), Vector3::new(-0.5, -0.5, -0.7), Vector3::new(0.0, -1.0, 0.0)] {
             let u = u.normalize();
             let b = tangent_basis(&u);
             assert!((b.transpose() * b - nalgebra::Matrix2::identity()).norm() < 1e-12);

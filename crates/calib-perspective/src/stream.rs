@@ -10,7 +10,10 @@ use nalgebra::{DMatrix, DVector, Vector3};
 
 use crate::fields::{self, View};
 use crate::solver::{Settings, State};
-use crate::{Config, Error, IntrinsicsPrior, Observability, Report, merge_priors, principal_point, settings, solve_views, validate};
+use crate::{
+    Config, Error, IntrinsicsPrior, Observability, Report, merge_priors, principal_point, settings, solve_views,
+    validate,
+};
 
 /// Configuration of the streaming calibrator.
 #[derive(Debug, Clone, PartialEq)]
@@ -187,11 +190,23 @@ impl StreamingCalibrator {
     /// New streaming calibrator; a bad config is an error.
     pub fn new(cfg: StreamConfig) -> Result<Self, Error> {
         validate(&cfg.base)?;
-        if cfg.max_keyframes < 2 || cfg.joint_every == 0 || cfg.per_frame_iterations == 0 || cfg.reset_after_rejections == 0 {
-            return Err(Error::InvalidConfig { field: "max_keyframes/joint_every/per_frame_iterations/reset_after_rejections", value: cfg.max_keyframes as f64, why: "max_keyframes >= 2, the others >= 1" });
+        if cfg.max_keyframes < 2
+            || cfg.joint_every == 0
+            || cfg.per_frame_iterations == 0
+            || cfg.reset_after_rejections == 0
+        {
+            return Err(Error::InvalidConfig {
+                field: "max_keyframes/joint_every/per_frame_iterations/reset_after_rejections",
+                value: cfg.max_keyframes as f64,
+                why: "max_keyframes >= 2, the others >= 1",
+            });
         }
         if !(cfg.bin_deg > 0.0 && cfg.info_gain_threshold >= 0.0) {
-            return Err(Error::InvalidConfig { field: "bin_deg", value: cfg.bin_deg, why: "bin_deg > 0 and info_gain_threshold >= 0" });
+            return Err(Error::InvalidConfig {
+                field: "bin_deg",
+                value: cfg.bin_deg,
+                why: "bin_deg > 0 and info_gain_threshold >= 0",
+            });
         }
         Ok(Self {
             cfg,
@@ -244,7 +259,8 @@ impl StreamingCalibrator {
 
     fn bootstrap(&mut self, view: View) -> Result<FrameDecision, Error> {
         let (w, h) = self.image.ok_or(Error::NoViews)?;
-        let r = solve_views(&self.cfg.base, std::slice::from_ref(&view), w, h, None, None, self.cfg.base.max_iterations)?;
+        let r =
+            solve_views(&self.cfg.base, std::slice::from_ref(&view), w, h, None, None, self.cfg.base.max_iterations)?;
         let cov = match (&r.observability, self.intr_cov(&r)) {
             (Observability::Observable, Some(c)) => c,
             (o, _) => return Ok(FrameDecision::NotObservable { reason: format!("{o:?}") }),
@@ -265,7 +281,12 @@ impl StreamingCalibrator {
         if let Some((w, h)) = self.image
             && (w, h) != (obs.image_width, obs.image_height)
         {
-            return Err(Error::ImageSizeChanged { width: w, height: h, got_width: obs.image_width, got_height: obs.image_height });
+            return Err(Error::ImageSizeChanged {
+                width: w,
+                height: h,
+                got_width: obs.image_width,
+                got_height: obs.image_height,
+            });
         }
         let view = fields::prepare(obs, principal_point(&self.cfg.base, obs.image_width, obs.image_height))?;
         self.image = Some((obs.image_width, obs.image_height));
@@ -351,7 +372,11 @@ impl StreamingCalibrator {
     /// Drop the keyframe with the smallest information and fold it into the prior
     /// (Gaussian at the current estimate: views couple only through the intrinsics).
     fn marginalise_weakest(&mut self) {
-        let Some((i, _)) = self.keyframes.iter().enumerate().map(|(i, k)| (i, logdet(&k.info))).min_by(|a, b| a.1.total_cmp(&b.1)) else { return };
+        let Some((i, _)) =
+            self.keyframes.iter().enumerate().map(|(i, k)| (i, logdet(&k.info))).min_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            return;
+        };
         let kf = self.keyframes.remove(i);
         let Some((theta, _)) = &self.intr else { return };
         let mut info = [[0.0; 2]; 2];
@@ -383,7 +408,9 @@ impl StreamingCalibrator {
 
     fn result(&self, stamp_ns: i64, decision: FrameDecision) -> FrameResult {
         match self.last_up {
-            Some(u) if !matches!(decision, FrameDecision::NotObservable { .. }) => self.result_with(stamp_ns, u, decision),
+            Some(u) if !matches!(decision, FrameDecision::NotObservable { .. }) => {
+                self.result_with(stamp_ns, u, decision)
+            }
             _ => FrameResult { stamp_ns, gravity_in_camera: None, roll_rad: f64::NAN, pitch_rad: f64::NAN, decision },
         }
     }
@@ -397,7 +424,8 @@ impl StreamingCalibrator {
     pub fn progress(&self) -> StreamProgress {
         let h = self.image.map_or(1.0, |i| i.1 as f64);
         let pitches: Vec<f64> = self.keyframes.iter().map(|k| roll_pitch_from_up(&k.up).1.to_degrees()).collect();
-        let span = pitches.iter().cloned().fold(f64::NEG_INFINITY, f64::max) - pitches.iter().cloned().fold(f64::INFINITY, f64::min);
+        let span = pitches.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+            - pitches.iter().cloned().fold(f64::INFINITY, f64::min);
         let span = if span.is_finite() { span } else { 0.0 };
         let mut out = StreamProgress {
             frames: self.frames,
@@ -432,12 +460,22 @@ impl StreamingCalibrator {
             missing.push(format!("sigma_k {:.4} >= {}", cov[(1, 1)].sqrt(), self.cfg.converged_distortion));
         }
         if self.keyframes.len() < self.cfg.min_keyframes || span < self.cfg.min_pitch_span_deg {
-            missing.push(format!("{} keyframes over {span:.1} deg of pitch (need {} over {} deg)", self.keyframes.len(), self.cfg.min_keyframes, self.cfg.min_pitch_span_deg));
+            missing.push(format!(
+                "{} keyframes over {span:.1} deg of pitch (need {} over {} deg)",
+                self.keyframes.len(),
+                self.cfg.min_keyframes,
+                self.cfg.min_pitch_span_deg
+            ));
         }
         let recent = &self.history[self.history.len().saturating_sub(self.cfg.drift_window)..];
         let drift = recent.iter().map(|t| (t[0] - theta[0]).abs()).fold(0.0, f64::max);
-        if self.history.len() < self.cfg.drift_window.min(self.cfg.min_keyframes) || drift > self.cfg.drift_sigmas * sl {
-            missing.push(format!("log-focal drift {drift:.2e} over the last {} keyframes > {} sigma", recent.len(), self.cfg.drift_sigmas));
+        if self.history.len() < self.cfg.drift_window.min(self.cfg.min_keyframes) || drift > self.cfg.drift_sigmas * sl
+        {
+            missing.push(format!(
+                "log-focal drift {drift:.2e} over the last {} keyframes > {} sigma",
+                recent.len(),
+                self.cfg.drift_sigmas
+            ));
         }
         out.converged = missing.is_empty();
         out.message = if out.converged { "converged".into() } else { missing.join("; ") };

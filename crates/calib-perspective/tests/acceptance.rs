@@ -1,5 +1,6 @@
 //! Acceptance tests of the issue: synthetic fields with 1° noise and 10 % outliers at 80x60,
 //! all four models, N = 1 and N = 5 views, from the default (multi-start) initialisation.
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
 mod common;
 
 use calib_perspective::{Calibrator, Config, FieldModel};

@@ -1,9 +1,10 @@
 //! Covariance honesty, degeneracy reporting, priors and bad input.
+#![allow(clippy::unwrap_used)] // test helpers outside #[test] fns
 mod common;
 
 use calib_core::camera::{Camera, Pinhole, up_from_roll_pitch};
 use calib_perspective::{Calibrator, Config, Error, FieldModel, FocalPrior, GravityPrior, Observability};
-use calib_synth::perspective::{FieldNoise, perspective_fields};
+use calib_synth::perspective::{FieldGrid, FieldNoise, perspective_fields};
 use common::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -23,7 +24,13 @@ fn predicted_sigmas_match_monte_carlo_spread() {
         let mut rng = ChaCha8Rng::seed_from_u64(1000 + d);
         let mut cal = Calibrator::new(Config::default()).unwrap();
         for u in &ups {
-            let f = perspective_fields(&camera(), u, IMAGE_W, IMAGE_H, 40, 30, &acceptance_noise(), &mut rng);
+            let f = perspective_fields(
+                &camera(),
+                u,
+                &FieldGrid { image_width: IMAGE_W, image_height: IMAGE_H, field_width: 40, field_height: 30 },
+                &acceptance_noise(),
+                &mut rng,
+            );
             cal.push(&obs(&f)).unwrap();
         }
         let r = cal.solve().unwrap();
@@ -53,7 +60,15 @@ fn up_field_alone_reports_unobservable_focal() {
     let noise = acceptance_noise();
     let fields: Vec<_> = [(0.1, 0.3), (-0.2, -0.1)]
         .iter()
-        .map(|&(r, p)| perspective_fields(&camera(), &up_from_roll_pitch(r, p), IMAGE_W, IMAGE_H, 40, 30, &noise, &mut rng))
+        .map(|&(r, p)| {
+            perspective_fields(
+                &camera(),
+                &up_from_roll_pitch(r, p),
+                &FieldGrid { image_width: IMAGE_W, image_height: IMAGE_H, field_width: 40, field_height: 30 },
+                &noise,
+                &mut rng,
+            )
+        })
         .collect();
     // (a) latitude disabled in the config, (b) latitude confidences all zero.
     for variant in 0..2 {
@@ -78,7 +93,8 @@ fn up_field_alone_reports_unobservable_focal() {
     let mut cal = Calibrator::new(Config { use_latitude: false, ..Config::default() }).unwrap();
     for (f, (r, p)) in fields.iter().zip([(0.1, 0.3), (-0.2, -0.1)]) {
         let mut o = obs(f);
-        o.gravity_prior = Some(GravityPrior { gravity_in_camera: -up_from_roll_pitch(r, p), sigma_rad: 0.1f64.to_radians() });
+        o.gravity_prior =
+            Some(GravityPrior { gravity_in_camera: -up_from_roll_pitch(r, p), sigma_rad: 0.1f64.to_radians() });
         cal.push(&o).unwrap();
     }
     let r = cal.solve().unwrap();
@@ -101,7 +117,13 @@ fn up_field_alone_reports_unobservable_focal() {
 #[test]
 fn bad_input_gives_reasons_not_panics() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let f = perspective_fields(&camera(), &up_from_roll_pitch(0.0, 0.2), IMAGE_W, IMAGE_H, 40, 30, &FieldNoise::none(), &mut rng);
+    let f = perspective_fields(
+        &camera(),
+        &up_from_roll_pitch(0.0, 0.2),
+        &FieldGrid { image_width: IMAGE_W, image_height: IMAGE_H, field_width: 40, field_height: 30 },
+        &FieldNoise::none(),
+        &mut rng,
+    );
     let mut cal = Calibrator::new(Config::default()).unwrap();
     assert!(matches!(cal.solve(), Err(Error::NoViews)));
     // All NaN.

@@ -1,13 +1,14 @@
 //! Benchmarks: image detection at 1280x1024, LiDAR centre for a ~20k-point scan, final solve
 //! for 10 and 50 scenes.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test / bench code: panics are failures
 use calib_core::camera::Pinhole;
 use calib_sphere::{
-    CenterPair, DetectorConfig, ExtrinsicConfig, Image, LidarConfig, PixelFormat, Sweep,
-    detect_lidar_sphere, detect_sphere, solve_extrinsic,
+    CenterPair, DetectorConfig, ExtrinsicConfig, Image, LidarConfig, PixelFormat, Sweep, detect_lidar_sphere,
+    detect_sphere, solve_extrinsic,
 };
 use calib_synth::sphere::{
-    Ball, BeamModel, ImageRenderConfig, LidarErrorModel, LidarSensor, LidarWorld,
-    default_camera_from_lidar, render_balls, scene_centres, to_lidar,
+    Ball, BeamModel, ImageRenderConfig, LidarErrorModel, LidarSensor, LidarWorld, default_camera_from_lidar,
+    render_balls, scene_centres, to_lidar,
 };
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
@@ -18,31 +19,16 @@ use rand_distr::{Distribution, StandardNormal};
 fn image_detection(c: &mut Criterion) {
     let cam = Pinhole::new(1000.0, 1000.0, 640.0, 512.0).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let cfg = ImageRenderConfig {
-        width: 1280,
-        height: 1024,
-        ..ImageRenderConfig::default()
-    };
-    let ball = Ball {
-        center_cam: Vector3::new(0.3, -0.2, 2.0),
-        radius_m: 0.1,
-        rgb: [230, 120, 30],
-    };
+    let cfg = ImageRenderConfig { width: 1280, height: 1024, ..ImageRenderConfig::default() };
+    let ball = Ball { center_cam: Vector3::new(0.3, -0.2, 2.0), radius_m: 0.1, rgb: [230, 120, 30] };
     let r = render_balls(&cam, &[ball], &cfg, &mut rng);
     let img = Image::new(r.width, r.height, PixelFormat::Rgb8, r.rgb).unwrap();
-    let colour = DetectorConfig {
-        target_hue_deg: Some(27.0),
-        ..DetectorConfig::default()
-    };
+    let colour = DetectorConfig { target_hue_deg: Some(27.0), ..DetectorConfig::default() };
     let edges = DetectorConfig::default();
     let mut g = c.benchmark_group("image_1280x1024");
     g.sample_size(10);
-    g.bench_function("colour_route", |b| {
-        b.iter(|| detect_sphere(&img, &cam, &colour, &mut rng).is_ok())
-    });
-    g.bench_function("edge_route", |b| {
-        b.iter(|| detect_sphere(&img, &cam, &edges, &mut rng).is_ok())
-    });
+    g.bench_function("colour_route", |b| b.iter(|| detect_sphere(&img, &cam, &colour, &mut rng).is_ok()));
+    g.bench_function("edge_route", |b| b.iter(|| detect_sphere(&img, &cam, &edges, &mut rng).is_ok()));
     g.finish();
 }
 
@@ -58,18 +44,13 @@ fn lidar_centre(c: &mut Criterion) {
     let sweeps: Vec<Sweep> = (0..2)
         .map(|k| {
             let s = sensor.sweep(&world, k, Some((0.0, 60f64.to_radians())), &mut rng);
-            Sweep {
-                points: s.points,
-                ray_ids: Some(s.ray_ids),
-            }
+            Sweep { points: s.points, ray_ids: Some(s.ray_ids) }
         })
         .collect();
     let n: usize = sweeps.iter().map(|s| s.points.len()).sum();
     eprintln!("lidar scan points: {n}");
     let cfg = LidarConfig::default();
-    c.bench_function("lidar_centre_scan", |b| {
-        b.iter(|| detect_lidar_sphere(&sweeps, &cfg, &mut rng).is_ok())
-    });
+    c.bench_function("lidar_centre_scan", |b| b.iter(|| detect_lidar_sphere(&sweeps, &cfg, &mut rng).is_ok()));
 }
 
 fn pairs(n: usize) -> Vec<CenterPair> {
@@ -100,9 +81,7 @@ fn final_solve(c: &mut Criterion) {
     for n in [10usize, 50] {
         let p = pairs(n);
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        g.bench_function(format!("scenes_{n}"), |b| {
-            b.iter(|| solve_extrinsic(&p, &cam, &cfg, &mut rng).is_ok())
-        });
+        g.bench_function(format!("scenes_{n}"), |b| b.iter(|| solve_extrinsic(&p, &cam, &cfg, &mut rng).is_ok()));
     }
     g.finish();
 }

@@ -281,11 +281,7 @@ impl<C: CameraModel> Calibrator<C> {
         cfg.detector.validate()?;
         cfg.lidar.validate()?;
         if !(cfg.still_px > 0.0) {
-            return Err(SphereError::InvalidConfig {
-                field: "still_px",
-                value: cfg.still_px,
-                why: "must be > 0",
-            });
+            return Err(SphereError::InvalidConfig { field: "still_px", value: cfg.still_px, why: "must be > 0" });
         }
         if cfg.max_sweeps_per_scene < cfg.min_sweeps_per_scene.max(1) {
             return Err(SphereError::InvalidConfig {
@@ -295,15 +291,7 @@ impl<C: CameraModel> Calibrator<C> {
             });
         }
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        Ok(Self {
-            cfg,
-            camera,
-            rng,
-            scenes: Vec::new(),
-            open: None,
-            rejections: BTreeMap::new(),
-            rejected_total: 0,
-        })
+        Ok(Self { cfg, camera, rng, scenes: Vec::new(), open: None, rejections: BTreeMap::new(), rejected_total: 0 })
     }
 
     /// The camera model.
@@ -325,18 +313,10 @@ impl<C: CameraModel> Calibrator<C> {
     /// Feeds one observation.
     pub fn push(&mut self, obs: Observation) -> Result<Accepted, Rejected> {
         match obs {
-            Observation::Scene {
-                stamp_s,
-                image,
-                sweeps,
-            } => {
+            Observation::Scene { stamp_s, image, sweeps } => {
                 let det = detect_sphere(&image, &self.camera, &self.cfg.detector, &mut self.rng)
                     .map_err(|e| self.reject(stamp_s, RejectReason::Image(e)))?;
-                self.finish(OpenScene {
-                    stamp_s,
-                    image: det,
-                    sweeps,
-                }, 1)
+                self.finish(OpenScene { stamp_s, image: det, sweeps }, 1)
             }
             Observation::Image { stamp_s, image } => {
                 let det = detect_sphere(&image, &self.camera, &self.cfg.detector, &mut self.rng);
@@ -351,35 +331,22 @@ impl<C: CameraModel> Calibrator<C> {
                         }
                     }
                     Ok(d) => {
-                        let moved = self
-                            .open
-                            .as_ref()
-                            .map(|o| (o.image.center_px - d.center_px).norm());
+                        let moved = self.open.as_ref().map(|o| (o.image.center_px - d.center_px).norm());
                         match moved {
-                            Some(m) if m <= self.cfg.still_px => Ok(Accepted::Buffered {
-                                sweeps: self.open.as_ref().map_or(0, |o| o.sweeps.len()),
-                            }),
+                            Some(m) if m <= self.cfg.still_px => {
+                                Ok(Accepted::Buffered { sweeps: self.open.as_ref().map_or(0, |o| o.sweeps.len()) })
+                            }
                             Some(m) => {
                                 // Moved: the sweeps so far belong to the old position.
                                 let closed = self.close_open();
-                                self.open = Some(OpenScene {
-                                    stamp_s,
-                                    image: d,
-                                    sweeps: Vec::new(),
-                                });
+                                self.open = Some(OpenScene { stamp_s, image: d, sweeps: Vec::new() });
                                 match closed {
                                     Some(r) => r,
-                                    None => {
-                                        Err(self.reject(stamp_s, RejectReason::NotStill { moved_px: m }))
-                                    }
+                                    None => Err(self.reject(stamp_s, RejectReason::NotStill { moved_px: m })),
                                 }
                             }
                             None => {
-                                self.open = Some(OpenScene {
-                                    stamp_s,
-                                    image: d,
-                                    sweeps: Vec::new(),
-                                });
+                                self.open = Some(OpenScene { stamp_s, image: d, sweeps: Vec::new() });
                                 Ok(Accepted::Buffered { sweeps: 0 })
                             }
                         }
@@ -428,16 +395,8 @@ impl<C: CameraModel> Calibrator<C> {
                 return Err(self.reject(stamp_s, RejectReason::Duplicate { of: i, distance_m: d }));
             }
         }
-        self.scenes.push(Scene {
-            stamp_s,
-            image: open.image,
-            lidar: lid,
-            sweeps: open.sweeps.len(),
-        });
-        Ok(Accepted::Scene {
-            index: self.scenes.len() - 1,
-            stamp_s,
-        })
+        self.scenes.push(Scene { stamp_s, image: open.image, lidar: lid, sweeps: open.sweeps.len() });
+        Ok(Accepted::Scene { index: self.scenes.len() - 1, stamp_s })
     }
 
     /// Collection progress and the ready gate.
@@ -458,11 +417,7 @@ impl<C: CameraModel> Calibrator<C> {
         };
         let mut missing = Vec::new();
         if self.scenes.len() < self.cfg.min_scenes_ready {
-            missing.push(format!(
-                "{} of {} scenes accepted",
-                self.scenes.len(),
-                self.cfg.min_scenes_ready
-            ));
+            missing.push(format!("{} of {} scenes accepted", self.scenes.len(), self.cfg.min_scenes_ready));
         }
         let quads = q.iter().filter(|&&c| c > 0).count();
         if quads < self.cfg.min_quadrants_ready {
@@ -472,10 +427,8 @@ impl<C: CameraModel> Calibrator<C> {
         }
         let span = range.map_or(0.0, |(a, b)| b - a);
         if span < self.cfg.min_depth_span_m {
-            missing.push(format!(
-                "depth span {span:.2} m < {} m: add near and far positions",
-                self.cfg.min_depth_span_m
-            ));
+            missing
+                .push(format!("depth span {span:.2} m < {} m: add near and far positions", self.cfg.min_depth_span_m));
         }
         Progress {
             scenes_accepted: self.scenes.len(),
@@ -506,8 +459,8 @@ impl<C: CameraModel> Calibrator<C> {
         let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.seed ^ 0x5eed);
         let sol = solve_extrinsic(&pairs, &self.camera, &self.cfg.extrinsic, &mut rng)?;
         let p = self.progress();
-        let mean_free_radius_m = self.scenes.iter().map(|s| s.lidar.free_radius_m).sum::<f64>()
-            / self.scenes.len().max(1) as f64;
+        let mean_free_radius_m =
+            self.scenes.iter().map(|s| s.lidar.free_radius_m).sum::<f64>() / self.scenes.len().max(1) as f64;
         Ok(Report {
             camera_from_lidar: sol.camera_from_lidar,
             covariance: sol.covariance,

@@ -22,11 +22,7 @@ pub fn sphere_conic_normalised(center: &Vector3<f64>, radius_m: f64) -> Option<M
 }
 
 /// Pixel conic `K^-T M K^-1` for a pinhole matrix `K`.
-pub fn sphere_conic_pixel(
-    k: &Matrix3<f64>,
-    center: &Vector3<f64>,
-    radius_m: f64,
-) -> Option<Matrix3<f64>> {
+pub fn sphere_conic_pixel(k: &Matrix3<f64>, center: &Vector3<f64>, radius_m: f64) -> Option<Matrix3<f64>> {
     let m = sphere_conic_normalised(center, radius_m)?;
     let ki = k.try_inverse()?;
     Some(ki.transpose() * m * ki)
@@ -76,20 +72,11 @@ pub fn sphere_from_normalised_conic(m: &Matrix3<f64>, radius_m: f64) -> Option<S
     }
     let sin_alpha = sin2.sqrt();
     let depth_m = radius_m / sin_alpha;
-    Some(SphereFromConic {
-        direction: c,
-        sin_alpha,
-        depth_m,
-        center: c * depth_m,
-    })
+    Some(SphereFromConic { direction: c, sin_alpha, depth_m, center: c * depth_m })
 }
 
 /// Exact inverse from a pixel conic of a pinhole `K`: forms `K^T C K` first.
-pub fn sphere_from_pixel_conic(
-    k: &Matrix3<f64>,
-    c_pix: &Matrix3<f64>,
-    radius_m: f64,
-) -> Option<SphereFromConic> {
+pub fn sphere_from_pixel_conic(k: &Matrix3<f64>, c_pix: &Matrix3<f64>, radius_m: f64) -> Option<SphereFromConic> {
     sphere_from_normalised_conic(&(k.transpose() * c_pix * k), radius_m)
 }
 
@@ -149,38 +136,18 @@ pub fn ellipse_from_conic(c: &Matrix3<f64>) -> Option<Ellipse> {
     let s1 = (-f0 / l1).sqrt();
     let (major, minor, vi) = if s0 >= s1 { (s0, s1, 0) } else { (s1, s0, 1) };
     let v = eig.eigenvectors.column(vi);
-    Some(Ellipse {
-        center,
-        semi_major: major,
-        semi_minor: minor,
-        angle_rad: v[1].atan2(v[0]),
-    })
+    Some(Ellipse { center, semi_major: major, semi_minor: minor, angle_rad: v[1].atan2(v[0]) })
 }
 
 /// Conic of an ellipse, scaled so that points inside have `x^T C x < 0`.
 pub fn conic_from_ellipse(e: &Ellipse) -> Matrix3<f64> {
     let (c, s) = (e.angle_rad.cos(), e.angle_rad.sin());
     let r = nalgebra::Matrix2::new(c, -s, s, c);
-    let d = nalgebra::Matrix2::new(
-        1.0 / e.semi_major.powi(2),
-        0.0,
-        0.0,
-        1.0 / e.semi_minor.powi(2),
-    );
+    let d = nalgebra::Matrix2::new(1.0 / e.semi_major.powi(2), 0.0, 0.0, 1.0 / e.semi_minor.powi(2));
     let a2 = r * d * r.transpose();
     let b = -a2 * e.center;
     let f = e.center.dot(&(a2 * e.center)) - 1.0;
-    Matrix3::new(
-        a2[(0, 0)],
-        a2[(0, 1)],
-        b.x,
-        a2[(1, 0)],
-        a2[(1, 1)],
-        b.y,
-        b.x,
-        b.y,
-        f,
-    )
+    Matrix3::new(a2[(0, 0)], a2[(0, 1)], b.x, a2[(1, 0)], a2[(1, 1)], b.y, b.x, b.y, f)
 }
 
 /// Sampson distance `|x^T C x| / |2 (C x)_{1:2}|` of a point to a conic (pixels when the conic
@@ -240,12 +207,7 @@ pub fn sin2_alpha_from_minor_axis(semi_minor_over_f: f64, theta_c: f64) -> f64 {
 /// MARSCalib's bisector construction (spec A.3.4 item 3) done with the exact major-axis
 /// vertices: returns the image of the sphere centre and the depth. Square pixels `f`,
 /// principal point `p`, undistorted ellipse.
-pub fn bisector_center(
-    p: &Vector2<f64>,
-    ellipse: &Ellipse,
-    f: f64,
-    radius_m: f64,
-) -> (Vector2<f64>, f64) {
+pub fn bisector_center(p: &Vector2<f64>, ellipse: &Ellipse, f: f64, radius_m: f64) -> (Vector2<f64>, f64) {
     let d = ellipse.center - p;
     let nd = d.norm();
     if nd < 1e-12 {
@@ -264,8 +226,7 @@ pub fn bisector_center(
 fn real_eigenvalues3(m: &Matrix3<f64>) -> Vec<f64> {
     // det(lambda I - M) = lambda^3 + a lambda^2 + b lambda + c
     let tr = m.trace();
-    let minors = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)] + m[(0, 0)] * m[(2, 2)]
-        - m[(0, 2)] * m[(2, 0)]
+    let minors = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)] + m[(0, 0)] * m[(2, 2)] - m[(0, 2)] * m[(2, 0)]
         + m[(1, 1)] * m[(2, 2)]
         - m[(1, 2)] * m[(2, 1)];
     let det = m.determinant();
@@ -283,11 +244,7 @@ fn real_eigenvalues3(m: &Matrix3<f64>) -> Vec<f64> {
     } else {
         let r = (-p / 3.0).sqrt();
         let phi = (-q / (2.0 * r * r * r)).clamp(-1.0, 1.0).acos();
-        (0..3)
-            .map(|k| {
-                2.0 * r * ((phi + 2.0 * std::f64::consts::PI * k as f64) / 3.0).cos() + shift
-            })
-            .collect()
+        (0..3).map(|k| 2.0 * r * ((phi + 2.0 * std::f64::consts::PI * k as f64) / 3.0).cos() + shift).collect()
     }
 }
 
@@ -336,11 +293,8 @@ pub fn fit_ellipse_direct(points: &[Vector2<f64>]) -> Option<Matrix3<f64>> {
     let t = -s3i * s2.transpose();
     let m = s1 + s2 * t;
     // C1^-1 M with C1 = [[0,0,2],[0,-1,0],[2,0,0]]
-    let mm = Matrix3::from_rows(&[
-        (m.row(2) * 0.5).into_owned(),
-        (-m.row(1)).into_owned(),
-        (m.row(0) * 0.5).into_owned(),
-    ]);
+    let mm =
+        Matrix3::from_rows(&[(m.row(2) * 0.5).into_owned(), (-m.row(1)).into_owned(), (m.row(0) * 0.5).into_owned()]);
     let mut best: Option<(f64, Vector3<f64>)> = None;
     for lambda in real_eigenvalues3(&mm) {
         let v = null_vector3(&(mm - Matrix3::identity() * lambda));
@@ -360,17 +314,8 @@ pub fn fit_ellipse_direct(points: &[Vector2<f64>]) -> Option<Matrix3<f64>> {
     }
     let (_, a1) = best?;
     let a2 = t * a1;
-    let cn = Matrix3::new(
-        a1[0],
-        a1[1] / 2.0,
-        a2[0] / 2.0,
-        a1[1] / 2.0,
-        a1[2],
-        a2[1] / 2.0,
-        a2[0] / 2.0,
-        a2[1] / 2.0,
-        a2[2],
-    );
+    let cn =
+        Matrix3::new(a1[0], a1[1] / 2.0, a2[0] / 2.0, a1[1] / 2.0, a1[2], a2[1] / 2.0, a2[0] / 2.0, a2[1] / 2.0, a2[2]);
     // Normalisation x_n = N x
     let nmat = Matrix3::new(s, 0.0, -s * mean.x, 0.0, s, -s * mean.y, 0.0, 0.0, 1.0);
     let c = nmat.transpose() * cn * nmat;
@@ -474,10 +419,7 @@ pub fn ransac_ellipse<R: Rng + ?Sized>(
         if ellipse_ok(&c, cfg).is_none() {
             continue;
         }
-        let inl: Vec<bool> = points
-            .iter()
-            .map(|p| sampson_distance(&c, p) < cfg.inlier_px)
-            .collect();
+        let inl: Vec<bool> = points.iter().map(|p| sampson_distance(&c, p) < cfg.inlier_px).collect();
         let count = inl.iter().filter(|&&b| b).count();
         if best.as_ref().is_none_or(|(bc, _)| count > *bc) {
             let w = count as f64 / n as f64;
@@ -493,31 +435,19 @@ pub fn ransac_ellipse<R: Rng + ?Sized>(
     let (_, mut inl) = best?;
     let mut conic = None;
     for _ in 0..cfg.refine_rounds.max(1) {
-        let sel: Vec<Vector2<f64>> = points
-            .iter()
-            .zip(&inl)
-            .filter(|(_, b)| **b)
-            .map(|(p, _)| *p)
-            .collect();
+        let sel: Vec<Vector2<f64>> = points.iter().zip(&inl).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
         let Some(c) = fit_ellipse_direct(&sel) else {
             break;
         };
         if ellipse_ok(&c, cfg).is_none() {
             break;
         }
-        inl = points
-            .iter()
-            .map(|p| sampson_distance(&c, p) < cfg.inlier_px)
-            .collect();
+        inl = points.iter().map(|p| sampson_distance(&c, p) < cfg.inlier_px).collect();
         conic = Some(c);
     }
     let conic = conic?;
     let ellipse = ellipse_from_conic(&conic)?;
-    Some(EllipseFit {
-        conic,
-        ellipse,
-        inliers: inl,
-    })
+    Some(EllipseFit { conic, ellipse, inliers: inl })
 }
 
 /// Fraction of occupied 10-degree bins of the polar angles of points about a centre.
@@ -526,8 +456,7 @@ pub fn angular_coverage(points: &[Vector2<f64>], center: &Vector2<f64>) -> f64 {
     let mut occ = [false; BINS];
     for p in points {
         let a = (p.y - center.y).atan2(p.x - center.x);
-        let b = (((a + std::f64::consts::PI) / (2.0 * std::f64::consts::PI)) * BINS as f64)
-            .floor() as usize;
+        let b = (((a + std::f64::consts::PI) / (2.0 * std::f64::consts::PI)) * BINS as f64).floor() as usize;
         occ[b.min(BINS - 1)] = true;
     }
     occ.iter().filter(|&&b| b).count() as f64 / BINS as f64
@@ -599,12 +528,7 @@ mod tests {
 
     #[test]
     fn ellipse_roundtrip_and_direct_fit() {
-        let e = Ellipse {
-            center: Vector2::new(100.0, 50.0),
-            semi_major: 40.0,
-            semi_minor: 30.0,
-            angle_rad: 0.4,
-        };
+        let e = Ellipse { center: Vector2::new(100.0, 50.0), semi_major: 40.0, semi_minor: 30.0, angle_rad: 0.4 };
         let c = conic_from_ellipse(&e);
         let e2 = ellipse_from_conic(&c).unwrap();
         assert!((e2.center - e.center).norm() < 1e-9);
@@ -618,18 +542,13 @@ mod tests {
         for p in &pts {
             assert!(sampson_distance(&cf, p) < 1e-6);
         }
-        assert!(sampson_signed(&c, &e.center) < 0.0);
+        assert!(sampson_signed(&c, &(e.center + Vector2::new(5.0, 1.0))) < 0.0);
     }
 
     #[test]
     fn ransac_rejects_outliers() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let e = Ellipse {
-            center: Vector2::new(300.0, 200.0),
-            semi_major: 60.0,
-            semi_minor: 55.0,
-            angle_rad: -0.3,
-        };
+        let e = Ellipse { center: Vector2::new(300.0, 200.0), semi_major: 60.0, semi_minor: 55.0, angle_rad: -0.3 };
         let mut pts: Vec<_> = (0..200)
             .map(|i| {
                 let p = e.point(i as f64 * std::f64::consts::TAU / 200.0);

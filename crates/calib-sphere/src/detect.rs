@@ -15,13 +15,11 @@ use nalgebra::{DVector, Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
 use rand::Rng;
 
 use crate::conic::{
-    self, Ellipse, EllipseRansacConfig, angular_coverage, ransac_ellipse, sampson_distance,
-    sphere_conic_pixel, sphere_from_pixel_conic,
+    self, Ellipse, EllipseRansacConfig, angular_coverage, ransac_ellipse, sampson_distance, sphere_conic_pixel,
+    sphere_from_pixel_conic,
 };
 use crate::error::SphereError;
-use crate::image::{
-    GreyImage, Image, Mask, canny, colour_mask, connected_components, convex_hull_area,
-};
+use crate::image::{GreyImage, Image, Mask, canny, colour_mask, connected_components, convex_hull_area};
 
 /// Settings of the image detector. Units are in the names.
 #[derive(Clone, Debug, PartialEq)]
@@ -300,15 +298,9 @@ impl fmt::Display for ImageRejection {
             ImageRejection::LowCoverage { coverage, min } => {
                 write!(f, "{}: {coverage:.2} < {min}", self.key())
             }
-            ImageRejection::SizeOutOfRange {
-                depth_m,
-                min_m,
-                max_m,
-            } => write!(
-                f,
-                "{}: depth from size {depth_m:.2} m outside [{min_m}, {max_m}] m",
-                self.key()
-            ),
+            ImageRejection::SizeOutOfRange { depth_m, min_m, max_m } => {
+                write!(f, "{}: depth from size {depth_m:.2} m outside [{min_m}, {max_m}] m", self.key())
+            }
             ImageRejection::FitResidual { rms_px, max_px } => {
                 write!(f, "{}: {rms_px:.2} px > {max_px} px", self.key())
             }
@@ -347,23 +339,12 @@ fn in_window(cfg: &DetectorConfig, x: f64, y: f64) -> bool {
     }
 }
 
-fn colour_candidates(
-    img: &Image,
-    hue: f64,
-    cfg: &DetectorConfig,
-    rho: (f64, f64),
-) -> Vec<Candidate> {
-    let mask = colour_mask(img, hue, cfg.hue_window_deg, cfg.min_saturation, cfg.min_value)
-        .open_close()
-        .fill_holes();
+fn colour_candidates(img: &Image, hue: f64, cfg: &DetectorConfig, rho: (f64, f64)) -> Vec<Candidate> {
+    let mask = colour_mask(img, hue, cfg.hue_window_deg, cfg.min_saturation, cfg.min_value).open_close().fill_holes();
     let pi = std::f64::consts::PI;
     let min_area = (0.5 * pi * rho.0 * rho.0).max(20.0);
     let max_area = 1.5 * pi * rho.1 * rho.1;
-    let (min_circ, min_solid) = if cfg.expect_damage {
-        (0.5, 0.7)
-    } else {
-        (0.75, 0.9)
-    };
+    let (min_circ, min_solid) = if cfg.expect_damage { (0.5, 0.7) } else { (0.75, 0.9) };
     let w = mask.width;
     let mut out = Vec::new();
     for comp in connected_components(&mask, min_area as usize) {
@@ -377,10 +358,7 @@ fn colour_candidates(
         for &i in &comp.pixels {
             let (x, y) = ((i % w) as isize, (i / w) as isize);
             cm += Vector2::new(x as f64, y as f64);
-            let edge = !mask.get(x + 1, y)
-                || !mask.get(x - 1, y)
-                || !mask.get(x, y + 1)
-                || !mask.get(x, y - 1);
+            let edge = !mask.get(x + 1, y) || !mask.get(x - 1, y) || !mask.get(x, y + 1) || !mask.get(x, y - 1);
             if edge {
                 boundary.push(Vector2::new(x as f64, y as f64));
                 hull_pts.push((x as i64, y as i64));
@@ -394,30 +372,18 @@ fn colour_candidates(
         if hull > 0.0 && area / hull < min_solid {
             continue;
         }
-        let mut single = Mask {
-            width: mask.width,
-            height: mask.height,
-            data: vec![false; mask.data.len()],
-        };
+        let mut single = Mask { width: mask.width, height: mask.height, data: vec![false; mask.data.len()] };
         for &i in &comp.pixels {
             single.data[i] = true;
         }
-        out.push(Candidate {
-            points: boundary,
-            mask: Some(single),
-            route: Route::Colour,
-        });
+        out.push(Candidate { points: boundary, mask: Some(single), route: Route::Colour });
     }
     out
 }
 
 fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> Vec<Candidate> {
     let (gx, gy) = grey.sobel();
-    let mut mags: Vec<f32> = gx
-        .iter()
-        .zip(&gy)
-        .map(|(a, b)| (a * a + b * b).sqrt())
-        .collect();
+    let mut mags: Vec<f32> = gx.iter().zip(&gy).map(|(a, b)| (a * a + b * b).sqrt()).collect();
     let n = mags.len();
     if n == 0 {
         return Vec::new();
@@ -475,10 +441,7 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
                 }
             }
         }
-        let c = Vector2::new(
-            (ax as f64 + 0.5) * scale as f64,
-            (ay as f64 + 0.5) * scale as f64,
-        );
+        let c = Vector2::new((ax as f64 + 0.5) * scale as f64, (ay as f64 + 0.5) * scale as f64);
         if in_window(cfg, c.x, c.y) {
             seeds.push(c);
         }
@@ -514,16 +477,9 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
             }
         }
         let rs = r_lo + bestb as f64 + 0.5;
-        let pts: Vec<Vector2<f64>> = radial
-            .into_iter()
-            .filter(|(_, r)| *r > 0.6 * rs && *r < 1.4 * rs)
-            .map(|(p, _)| p)
-            .collect();
-        out.push(Candidate {
-            points: pts,
-            mask: None,
-            route: Route::Edges,
-        });
+        let pts: Vec<Vector2<f64>> =
+            radial.into_iter().filter(|(_, r)| *r > 0.6 * rs && *r < 1.4 * rs).map(|(p, _)| p).collect();
+        out.push(Candidate { points: pts, mask: None, route: Route::Edges });
     }
     out
 }
@@ -531,12 +487,7 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
 /// Sub-pixel contour points: for each radial profile from the coarse ellipse centre, the
 /// maximum of the directional derivative within +-4 px of the coarse contour, refined by a
 /// parabola through its neighbours.
-fn subpixel_contour(
-    imgs: &[GreyImage],
-    e: &Ellipse,
-    n_profiles: usize,
-    min_contrast: f64,
-) -> Vec<Vector2<f64>> {
+fn subpixel_contour(imgs: &[GreyImage], e: &Ellipse, n_profiles: usize, min_contrast: f64) -> Vec<Vector2<f64>> {
     const HALF_PX: f64 = 4.0;
     const STEP_PX: f64 = 0.5;
     let ns = (2.0 * HALF_PX / STEP_PX) as usize + 1;
@@ -588,11 +539,7 @@ fn subpixel_contour(
         }
         let (a, b, c) = (der[bi - 1].abs(), der[bi].abs(), der[bi + 1].abs());
         let den = a - 2.0 * b + c;
-        let off = if den.abs() > 1e-12 {
-            (0.5 * (a - c) / den).clamp(-0.5, 0.5)
-        } else {
-            0.0
-        };
+        let off = if den.abs() > 1e-12 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 };
         // der[i] sits at sample i + 1.
         let s = s0 + (bi as f64 + 1.0 + off) * STEP_PX;
         out.push(e.center + d * s);
@@ -616,10 +563,7 @@ impl LeastSquaresProblem for SphereContourProblem<'_> {
         match sphere_conic_pixel(&self.k, x, self.radius_m) {
             Some(c) => {
                 // Scale so that the gradient has unit length on the contour: Sampson distance.
-                DVector::from_iterator(
-                    self.points.len(),
-                    self.points.iter().map(|p| conic::sampson_signed(&c, p)),
-                )
+                DVector::from_iterator(self.points.len(), self.points.iter().map(|p| conic::sampson_signed(&c, p)))
             }
             None => DVector::from_element(self.points.len(), f64::NAN),
         }
@@ -648,20 +592,11 @@ fn fit_sphere_contour(
     let mut inl: Vec<bool> = vec![true; points.len()];
     let mut last = None;
     for _ in 0..3 {
-        let sel: Vec<Vector2<f64>> = points
-            .iter()
-            .zip(&inl)
-            .filter(|(_, b)| **b)
-            .map(|(p, _)| *p)
-            .collect();
+        let sel: Vec<Vector2<f64>> = points.iter().zip(&inl).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
         if sel.len() < 6 {
             return None;
         }
-        let prob = SphereContourProblem {
-            k: *k,
-            points: &sel,
-            radius_m: cfg.radius_m,
-        };
+        let prob = SphereContourProblem { k: *k, points: &sel, radius_m: cfg.radius_m };
         let lmcfg = LmConfig {
             loss: RobustLoss::Huber { k: 1.0 },
             max_iterations: 50,
@@ -671,15 +606,8 @@ fn fit_sphere_contour(
         let rep = lm::solve(&prob, center, &lmcfg).ok()?;
         center = rep.params;
         let conic_c = sphere_conic_pixel(k, &center, cfg.radius_m)?;
-        inl = points
-            .iter()
-            .map(|p| sampson_distance(&conic_c, p) < cfg.inlier_px)
-            .collect();
-        let res: Vec<f64> = sel
-            .iter()
-            .map(|p| sampson_distance(&conic_c, p))
-            .filter(|d| *d < cfg.inlier_px)
-            .collect();
+        inl = points.iter().map(|p| sampson_distance(&conic_c, p) < cfg.inlier_px).collect();
+        let res: Vec<f64> = sel.iter().map(|p| sampson_distance(&conic_c, p)).filter(|d| *d < cfg.inlier_px).collect();
         let rms = (res.iter().map(|d| d * d).sum::<f64>() / res.len().max(1) as f64).sqrt();
         // Covariance in the retraction's units (relative), scaled back to metres.
         let cov = rep
@@ -689,26 +617,17 @@ fn fit_sphere_contour(
                 Matrix3::from_iterator(c.iter().copied()) * (s * s)
             })
             .unwrap_or_else(|| Matrix3::identity() * f64::INFINITY);
-        last = Some(SphereFit {
-            center,
-            cov,
-            rms_px: rms,
-            inliers: inl.clone(),
-        });
+        last = Some(SphereFit { center, cov, rms_px: rms, inliers: inl.clone() });
     }
     last
 }
 
 fn inner_outer_ratio(mask: &Mask, e: &Ellipse) -> (f64, f64) {
     let ext = e.semi_major * 1.3;
-    let (x0, x1) = (
-        (e.center.x - ext).floor().max(0.0) as usize,
-        ((e.center.x + ext).ceil() as usize).min(mask.width - 1),
-    );
-    let (y0, y1) = (
-        (e.center.y - ext).floor().max(0.0) as usize,
-        ((e.center.y + ext).ceil() as usize).min(mask.height - 1),
-    );
+    let (x0, x1) =
+        ((e.center.x - ext).floor().max(0.0) as usize, ((e.center.x + ext).ceil() as usize).min(mask.width - 1));
+    let (y0, y1) =
+        ((e.center.y - ext).floor().max(0.0) as usize, ((e.center.y + ext).ceil() as usize).min(mask.height - 1));
     let (mut inside, mut inside_off, mut outside_on) = (0usize, 0usize, 0usize);
     for y in y0..=y1 {
         for x in x0..=x1 {
@@ -725,10 +644,7 @@ fn inner_outer_ratio(mask: &Mask, e: &Ellipse) -> (f64, f64) {
         }
     }
     let area = std::f64::consts::PI * e.semi_major * e.semi_minor;
-    (
-        inside_off as f64 / inside.max(1) as f64,
-        outside_on as f64 / area.max(1.0),
-    )
+    (inside_off as f64 / inside.max(1) as f64, outside_on as f64 / area.max(1.0))
 }
 
 fn undistort(camera: &dyn CameraModel, k: &Matrix3<f64>, p: &Vector2<f64>) -> Option<Vector2<f64>> {
@@ -753,10 +669,7 @@ fn evaluate_candidate<R: Rng + ?Sized>(
     let inside = |p: &Vector2<f64>| p.x >= m && p.y >= m && p.x <= w - 1.0 - m && p.y <= h - 1.0 - m;
     let coarse: Vec<Vector2<f64>> = cand.points.iter().filter(|p| inside(p)).copied().collect();
     if coarse.len() < cfg.min_edge_points {
-        return Err(ImageRejection::TooFewEdges {
-            got: coarse.len(),
-            min: cfg.min_edge_points,
-        });
+        return Err(ImageRejection::TooFewEdges { got: coarse.len(), min: cfg.min_edge_points });
     }
     let rcfg = EllipseRansacConfig {
         inlier_px: 2.0,
@@ -783,31 +696,18 @@ fn evaluate_candidate<R: Rng + ?Sized>(
     }
     if let Some(mask) = &cand.mask {
         let (inner, outer) = inner_outer_ratio(mask, &ce);
-        let max_inner = if cfg.expect_damage {
-            cfg.max_inner_ratio_damaged
-        } else {
-            cfg.max_inner_ratio
-        };
+        let max_inner = if cfg.expect_damage { cfg.max_inner_ratio_damaged } else { cfg.max_inner_ratio };
         if inner > max_inner {
-            return Err(ImageRejection::InnerRatio {
-                ratio: inner,
-                max: max_inner,
-            });
+            return Err(ImageRejection::InnerRatio { ratio: inner, max: max_inner });
         }
         if outer > cfg.max_outer_ratio {
-            return Err(ImageRejection::OuterRatio {
-                ratio: outer,
-                max: cfg.max_outer_ratio,
-            });
+            return Err(ImageRejection::OuterRatio { ratio: outer, max: cfg.max_outer_ratio });
         }
     }
     let fine = subpixel_contour(scalar, &ce, cfg.radial_profiles, cfg.min_profile_contrast);
     let fine: Vec<Vector2<f64>> = fine.into_iter().filter(|p| inside(p)).collect();
     if fine.len() < cfg.min_edge_points {
-        return Err(ImageRejection::TooFewEdges {
-            got: fine.len(),
-            min: cfg.min_edge_points,
-        });
+        return Err(ImageRejection::TooFewEdges { got: fine.len(), min: cfg.min_edge_points });
     }
     let pin = camera.pinhole();
     let k = Matrix3::new(pin.fx, 0.0, pin.cx, 0.0, pin.fy, pin.cy, 0.0, 0.0, 1.0);
@@ -825,66 +725,29 @@ fn evaluate_candidate<R: Rng + ?Sized>(
     };
     let efit = ransac_ellipse(&und, &fcfg, rng).ok_or(ImageRejection::EllipseFitFailed)?;
     if efit.ellipse.axis_ratio() > cfg.max_axis_ratio {
-        return Err(ImageRejection::AxisRatio {
-            ratio: efit.ellipse.axis_ratio(),
-            max: cfg.max_axis_ratio,
-        });
+        return Err(ImageRejection::AxisRatio { ratio: efit.ellipse.axis_ratio(), max: cfg.max_axis_ratio });
     }
-    let init = sphere_from_pixel_conic(&k, &efit.conic, cfg.radius_m)
-        .ok_or(ImageRejection::EllipseFitFailed)?;
-    let inl_pts: Vec<Vector2<f64>> = und
-        .iter()
-        .zip(&efit.inliers)
-        .filter(|(_, b)| **b)
-        .map(|(p, _)| *p)
-        .collect();
-    let fit = fit_sphere_contour(&k, &inl_pts, init.center, cfg)
-        .ok_or(ImageRejection::EllipseFitFailed)?;
-    let final_inl: Vec<Vector2<f64>> = inl_pts
-        .iter()
-        .zip(&fit.inliers)
-        .filter(|(_, b)| **b)
-        .map(|(p, _)| *p)
-        .collect();
-    let conic_final = sphere_conic_pixel(&k, &fit.center, cfg.radius_m)
-        .ok_or(ImageRejection::EllipseFitFailed)?;
+    let init = sphere_from_pixel_conic(&k, &efit.conic, cfg.radius_m).ok_or(ImageRejection::EllipseFitFailed)?;
+    let inl_pts: Vec<Vector2<f64>> = und.iter().zip(&efit.inliers).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
+    let fit = fit_sphere_contour(&k, &inl_pts, init.center, cfg).ok_or(ImageRejection::EllipseFitFailed)?;
+    let final_inl: Vec<Vector2<f64>> = inl_pts.iter().zip(&fit.inliers).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
+    let conic_final = sphere_conic_pixel(&k, &fit.center, cfg.radius_m).ok_or(ImageRejection::EllipseFitFailed)?;
     let ell = conic::ellipse_from_conic(&conic_final).ok_or(ImageRejection::EllipseFitFailed)?;
     let coverage = angular_coverage(&final_inl, &ell.center);
-    let min_cov = if cfg.expect_damage {
-        cfg.min_coverage_damaged
-    } else {
-        cfg.min_coverage
-    };
+    let min_cov = if cfg.expect_damage { cfg.min_coverage_damaged } else { cfg.min_coverage };
     if coverage < min_cov {
-        return Err(ImageRejection::LowCoverage {
-            coverage,
-            min: min_cov,
-        });
+        return Err(ImageRejection::LowCoverage { coverage, min: min_cov });
     }
     if fit.rms_px > cfg.max_rms_px {
-        return Err(ImageRejection::FitResidual {
-            rms_px: fit.rms_px,
-            max_px: cfg.max_rms_px,
-        });
+        return Err(ImageRejection::FitResidual { rms_px: fit.rms_px, max_px: cfg.max_rms_px });
     }
     let depth = fit.center.norm();
     if depth < cfg.min_depth_m || depth > cfg.max_depth_m {
-        return Err(ImageRejection::SizeOutOfRange {
-            depth_m: depth,
-            min_m: cfg.min_depth_m,
-            max_m: cfg.max_depth_m,
-        });
+        return Err(ImageRejection::SizeOutOfRange { depth_m: depth, min_m: cfg.min_depth_m, max_m: cfg.max_depth_m });
     }
     let c = fit.center;
     let mn = Vector2::new(c.x / c.z, c.y / c.z);
-    let jm = Matrix2x3::new(
-        1.0 / c.z,
-        0.0,
-        -c.x / (c.z * c.z),
-        0.0,
-        1.0 / c.z,
-        -c.y / (c.z * c.z),
-    );
+    let jm = Matrix2x3::new(1.0 / c.z, 0.0, -c.x / (c.z * c.z), 0.0, 1.0 / c.z, -c.y / (c.z * c.z));
     let cov_m = jm * fit.cov * jm.transpose();
     let center_und = Vector2::new(pin.fx * mn.x + pin.cx, pin.fy * mn.y + pin.cy);
     let compensation_px = (ell.center - center_und).norm();
@@ -928,11 +791,7 @@ pub fn detect_sphere<R: Rng + ?Sized>(
         if !cands.is_empty() {
             // Contour positions from the colour gradient of the RGB channels (the saturation
             // channel is nonlinear in the blur mixture and biases the edge by ~0.2 px).
-            let chans: Vec<GreyImage> = img
-                .channels()
-                .into_iter()
-                .map(|c| c.gaussian_blur(0.7))
-                .collect();
+            let chans: Vec<GreyImage> = img.channels().into_iter().map(|c| c.gaussian_blur(0.7)).collect();
             for cand in cands {
                 results.push(evaluate_candidate(&cand, &chans, camera, cfg, rho, rng));
             }
@@ -943,11 +802,8 @@ pub fn detect_sphere<R: Rng + ?Sized>(
         let grey = img.grey().gaussian_blur(cfg.blur_sigma_px);
         let cands = edge_candidates(&grey, cfg, rho);
         if !cands.is_empty() {
-            let chans: Vec<GreyImage> = img
-                .channels()
-                .into_iter()
-                .map(|c| c.gaussian_blur(cfg.blur_sigma_px))
-                .collect();
+            let chans: Vec<GreyImage> =
+                img.channels().into_iter().map(|c| c.gaussian_blur(cfg.blur_sigma_px)).collect();
             for cand in cands {
                 results.push(evaluate_candidate(&cand, &chans, camera, cfg, rho, rng));
             }
@@ -958,9 +814,9 @@ pub fn detect_sphere<R: Rng + ?Sized>(
     for r in results {
         match r {
             Ok(d) => {
-                let dup = accepted.iter().position(|a| {
-                    (a.center_px - d.center_px).norm() < 0.5 * a.ellipse_undistorted.semi_minor
-                });
+                let dup = accepted
+                    .iter()
+                    .position(|a| (a.center_px - d.center_px).norm() < 0.5 * a.ellipse_undistorted.semi_minor);
                 match dup {
                     Some(i) => {
                         if d.inliers > accepted[i].inliers {
@@ -986,4 +842,3 @@ pub fn detect_sphere<R: Rng + ?Sized>(
         n => Err(ImageRejection::MultipleBalls { count: n }),
     }
 }
-

@@ -13,8 +13,8 @@ use calib_core::lm::{self, LeastSquaresProblem, LmConfig, Termination};
 use calib_core::robust::RobustLoss;
 use calib_core::{se3, so3};
 use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix2, Matrix2x3, Matrix3, Matrix6, SymmetricEigen,
-    Translation3, UnitQuaternion, Vector2, Vector3,
+    DMatrix, DVector, Isometry3, Matrix2, Matrix2x3, Matrix3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion,
+    Vector2, Vector3,
 };
 use rand::Rng;
 
@@ -155,10 +155,7 @@ pub fn kabsch(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Isometry3<f64>> 
     let r = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
     let rot = nalgebra::Rotation3::from_matrix_unchecked(r);
     let t = mb - rot * ma;
-    Some(Isometry3::from_parts(
-        Translation3::from(t),
-        UnitQuaternion::from_rotation_matrix(&rot),
-    ))
+    Some(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot)))
 }
 
 fn project_n(q: &Vector3<f64>) -> Vector2<f64> {
@@ -166,14 +163,7 @@ fn project_n(q: &Vector3<f64>) -> Vector2<f64> {
 }
 
 fn proj_jac(q: &Vector3<f64>) -> Matrix2x3<f64> {
-    Matrix2x3::new(
-        1.0 / q.z,
-        0.0,
-        -q.x / (q.z * q.z),
-        0.0,
-        1.0 / q.z,
-        -q.y / (q.z * q.z),
-    )
+    Matrix2x3::new(1.0 / q.z, 0.0, -q.x / (q.z * q.z), 0.0, 1.0 / q.z, -q.y / (q.z * q.z))
 }
 
 /// Whitening `L^T` (2x2) of a covariance, with a floor so a singular one cannot blow up.
@@ -216,11 +206,8 @@ impl LeastSquaresProblem for Problem<'_> {
         let mut r = DVector::zeros(2 * self.pairs.len());
         for (k, (p, w)) in self.pairs.iter().zip(&self.whiteners).enumerate() {
             let q = (t * nalgebra::Point3::from(p.lidar_m)).coords;
-            let e = if q.z > 1e-6 {
-                w * (project_n(&q) - p.image_normalised)
-            } else {
-                Vector2::new(f64::NAN, f64::NAN)
-            };
+            let e =
+                if q.z > 1e-6 { w * (project_n(&q) - p.image_normalised) } else { Vector2::new(f64::NAN, f64::NAN) };
             r[2 * k] = e.x;
             r[2 * k + 1] = e.y;
         }
@@ -241,11 +228,7 @@ impl LeastSquaresProblem for Problem<'_> {
     }
 }
 
-fn pixel_residual(
-    camera: &dyn CameraModel,
-    t: &Isometry3<f64>,
-    p: &CenterPair,
-) -> Option<Vector2<f64>> {
+fn pixel_residual(camera: &dyn CameraModel, t: &Isometry3<f64>, p: &CenterPair) -> Option<Vector2<f64>> {
     let q = (t * nalgebra::Point3::from(p.lidar_m)).coords;
     Some(camera.project(&q)? - p.image_px)
 }
@@ -255,13 +238,8 @@ fn run_lm(
     init: Isometry3<f64>,
     cfg: &ExtrinsicConfig,
 ) -> Result<lm::LmReport<Isometry3<f64>>, SphereError> {
-    let lmcfg = LmConfig {
-        loss: RobustLoss::Cauchy {
-            c: cfg.cauchy_scale,
-        },
-        max_iterations: 100,
-        ..LmConfig::default()
-    };
+    let lmcfg =
+        LmConfig { loss: RobustLoss::Cauchy { c: cfg.cauchy_scale }, max_iterations: 100, ..LmConfig::default() };
     // Two passes: the whitening depends on the rotation and depth of the estimate.
     let prob = Problem::new(pairs.clone(), &init);
     let rep = lm::solve(&prob, init, &lmcfg)?;
@@ -272,10 +250,7 @@ fn run_lm(
 /// Checks the scene geometry: enough scenes, the ball moves, centres not collinear.
 pub fn check_geometry(pairs: &[&CenterPair], cfg: &ExtrinsicConfig) -> Result<(), SphereError> {
     if pairs.len() < cfg.min_scenes {
-        return Err(SphereError::NotEnoughScenes {
-            min: cfg.min_scenes,
-            got: pairs.len(),
-        });
+        return Err(SphereError::NotEnoughScenes { min: cfg.min_scenes, got: pairs.len() });
     }
     let n = pairs.len() as f64;
     let mean = pairs.iter().fold(Vector3::zeros(), |s, p| s + p.lidar_m) / n;
@@ -286,19 +261,13 @@ pub fn check_geometry(pairs: &[&CenterPair], cfg: &ExtrinsicConfig) -> Result<()
     }
     let spread = cov.trace().sqrt();
     if spread < cfg.min_spread_m {
-        return Err(SphereError::BallNeverMoves {
-            spread_m: spread,
-            min_m: cfg.min_spread_m,
-        });
+        return Err(SphereError::BallNeverMoves { spread_m: spread, min_m: cfg.min_spread_m });
     }
     let mut ev: Vec<f64> = SymmetricEigen::new(cov).eigenvalues.iter().copied().collect();
     ev.sort_unstable_by(|a, b| b.total_cmp(a));
     let ratio = (ev[1].max(0.0) / ev[0]).sqrt();
     if ratio < cfg.min_spread_ratio {
-        return Err(SphereError::CollinearScenes {
-            ratio,
-            min_ratio: cfg.min_spread_ratio,
-        });
+        return Err(SphereError::CollinearScenes { ratio, min_ratio: cfg.min_spread_ratio });
     }
     Ok(())
 }
@@ -317,9 +286,7 @@ fn initialise<R: Rng + ?Sized>(
     }
     let count = |t: &Isometry3<f64>| -> Vec<usize> {
         (0..pairs.len())
-            .filter(|&i| {
-                pixel_residual(camera, t, pairs[i]).is_some_and(|e| e.norm() < cfg.ransac_inlier_px)
-            })
+            .filter(|&i| pixel_residual(camera, t, pairs[i]).is_some_and(|e| e.norm() < cfg.ransac_inlier_px))
             .collect()
     };
     let mut best_inl = count(&all);
@@ -358,10 +325,8 @@ pub fn solve_extrinsic<R: Rng + ?Sized>(
 ) -> Result<ExtrinsicSolution, SphereError> {
     let all: Vec<&CenterPair> = pairs.iter().collect();
     check_geometry(&all, cfg)?;
-    let init = initialise(&all, camera, cfg, rng).ok_or(SphereError::NotEnoughScenes {
-        min: cfg.min_scenes,
-        got: pairs.len(),
-    })?;
+    let init = initialise(&all, camera, cfg, rng)
+        .ok_or(SphereError::NotEnoughScenes { min: cfg.min_scenes, got: pairs.len() })?;
     let mut used: Vec<usize> = (0..pairs.len()).collect();
     let mut reasons: Vec<Option<String>> = vec![None; pairs.len()];
     let mut rep = run_lm(used.iter().map(|&i| &pairs[i]).collect(), init, cfg)?;
@@ -371,9 +336,7 @@ pub fn solve_extrinsic<R: Rng + ?Sized>(
         }
         let errs: Vec<f64> = used
             .iter()
-            .map(|&i| {
-                pixel_residual(camera, &rep.params, &pairs[i]).map_or(f64::INFINITY, |e| e.norm())
-            })
+            .map(|&i| pixel_residual(camera, &rep.params, &pairs[i]).map_or(f64::INFINITY, |e| e.norm()))
             .collect();
         let scale = calib_core::stats::median(&errs).unwrap_or(0.0) * calib_core::stats::MAD_TO_SIGMA;
         let thr = cfg.outlier_min_px.max(cfg.outlier_k * scale);
@@ -414,24 +377,15 @@ pub fn solve_extrinsic<R: Rng + ?Sized>(
         if reasons[i].is_none() {
             sq += e.norm_squared();
         }
-        scenes.push(SceneResidual {
-            index: i,
-            residual_px: e,
-            mahalanobis2: m2,
-            rejected: reasons[i].clone(),
-        });
+        scenes.push(SceneResidual { index: i, residual_px: e, mahalanobis2: m2, rejected: reasons[i].clone() });
     }
     let rms = (sq / used.len() as f64).sqrt();
     let leave_one_out = if cfg.leave_one_out && used.len() > cfg.min_scenes {
         let mut rots = Vec::new();
         let mut trans = Vec::new();
         for k in 0..used.len() {
-            let sub: Vec<&CenterPair> = used
-                .iter()
-                .enumerate()
-                .filter(|(j, _)| *j != k)
-                .map(|(_, &i)| &pairs[i])
-                .collect();
+            let sub: Vec<&CenterPair> =
+                used.iter().enumerate().filter(|(j, _)| *j != k).map(|(_, &i)| &pairs[i]).collect();
             if let Ok(r) = run_lm(sub, t, cfg) {
                 rots.push(so3::angle_between(
                     &r.params.rotation.to_rotation_matrix(),
@@ -476,18 +430,10 @@ mod tests {
     use rand_distr::{Distribution, StandardNormal};
 
     fn truth() -> Isometry3<f64> {
-        let r0 = nalgebra::Rotation3::from_matrix_unchecked(Matrix3::new(
-            0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0,
-        ));
-        let d = nalgebra::Rotation3::from_euler_angles(
-            2f64.to_radians(),
-            -1.5f64.to_radians(),
-            3f64.to_radians(),
-        );
-        Isometry3::from_parts(
-            Translation3::new(0.05, -0.12, 0.08),
-            UnitQuaternion::from_rotation_matrix(&(d * r0)),
-        )
+        let r0 =
+            nalgebra::Rotation3::from_matrix_unchecked(Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0));
+        let d = nalgebra::Rotation3::from_euler_angles(2f64.to_radians(), -1.5f64.to_radians(), 3f64.to_radians());
+        Isometry3::from_parts(Translation3::new(0.05, -0.12, 0.08), UnitQuaternion::from_rotation_matrix(&(d * r0)))
     }
 
     fn pairs(n: usize, rng: &mut ChaCha8Rng, sig_px: f64, sig_l: f64) -> Vec<CenterPair> {
@@ -501,8 +447,7 @@ mod tests {
                 let c = Vector3::new(th.sin() * ph.cos(), th.sin() * ph.sin() * 0.6, th.cos()) * d;
                 let xl = (t.inverse() * nalgebra::Point3::from(c)).coords;
                 let n = |rng: &mut ChaCha8Rng| -> f64 { StandardNormal.sample(rng) };
-                let m = Vector2::new(c.x / c.z, c.y / c.z)
-                    + Vector2::new(n(rng), n(rng)) * (sig_px / 900.0);
+                let m = Vector2::new(c.x / c.z, c.y / c.z) + Vector2::new(n(rng), n(rng)) * (sig_px / 900.0);
                 CenterPair {
                     lidar_m: xl + Vector3::new(n(rng), n(rng), n(rng)) * sig_l,
                     lidar_cov: Matrix3::identity() * sig_l * sig_l,
@@ -524,10 +469,8 @@ mod tests {
         p[3].image_px.x += 45.0;
         let sol = solve_extrinsic(&p, &cam, &ExtrinsicConfig::default(), &mut rng).unwrap();
         let t = truth();
-        let dr = so3::angle_between(
-            &sol.camera_from_lidar.rotation.to_rotation_matrix(),
-            &t.rotation.to_rotation_matrix(),
-        );
+        let dr =
+            so3::angle_between(&sol.camera_from_lidar.rotation.to_rotation_matrix(), &t.rotation.to_rotation_matrix());
         let dt = (sol.camera_from_lidar.translation.vector - t.translation.vector).norm();
         // 0.3 px and 1 mm noise over 11 scenes at ~2 m: errors well below 0.1 deg / 5 mm.
         assert!(dr.to_degrees() < 0.1, "{}", dr.to_degrees());
@@ -553,17 +496,11 @@ mod tests {
         for q in p.iter_mut() {
             *q = base.clone();
         }
-        assert!(matches!(
-            solve_extrinsic(&p, &cam, &cfg, &mut rng),
-            Err(SphereError::BallNeverMoves { .. })
-        ));
+        assert!(matches!(solve_extrinsic(&p, &cam, &cfg, &mut rng), Err(SphereError::BallNeverMoves { .. })));
         let mut p = pairs(6, &mut rng, 0.3, 0.001);
         for (i, q) in p.iter_mut().enumerate() {
             q.lidar_m = Vector3::new(1.0 + 0.3 * i as f64, 0.0, 0.0);
         }
-        assert!(matches!(
-            solve_extrinsic(&p, &cam, &cfg, &mut rng),
-            Err(SphereError::CollinearScenes { .. })
-        ));
+        assert!(matches!(solve_extrinsic(&p, &cam, &cfg, &mut rng), Err(SphereError::CollinearScenes { .. })));
     }
 }

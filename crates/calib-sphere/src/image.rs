@@ -39,27 +39,12 @@ pub struct Image {
 
 impl Image {
     /// Validated constructor: the byte count must match the size and format.
-    pub fn new(
-        width: usize,
-        height: usize,
-        format: PixelFormat,
-        data: Vec<u8>,
-    ) -> Result<Self, SphereError> {
+    pub fn new(width: usize, height: usize, format: PixelFormat, data: Vec<u8>) -> Result<Self, SphereError> {
         let expected = width * height * format.channels();
         if width == 0 || height == 0 || data.len() != expected {
-            return Err(SphereError::ImageSize {
-                width,
-                height,
-                expected,
-                got: data.len(),
-            });
+            return Err(SphereError::ImageSize { width, height, expected, got: data.len() });
         }
-        Ok(Self {
-            width,
-            height,
-            format,
-            data,
-        })
+        Ok(Self { width, height, format, data })
     }
 
     /// Each channel as a grey image (one for mono, three for RGB).
@@ -86,11 +71,7 @@ impl Image {
                 }
             }
         }
-        GreyImage {
-            width: self.width,
-            height: self.height,
-            data: out,
-        }
+        GreyImage { width: self.width, height: self.height, data: out }
     }
 }
 
@@ -116,8 +97,7 @@ impl GreyImage {
 
     /// Bilinear sample at a sub-pixel position; `None` outside the image.
     pub fn bilinear(&self, u: f64, v: f64) -> Option<f64> {
-        if !(u >= 0.0 && v >= 0.0 && u <= (self.width - 1) as f64 && v <= (self.height - 1) as f64)
-        {
+        if !(u >= 0.0 && v >= 0.0 && u <= (self.width - 1) as f64 && v <= (self.height - 1) as f64) {
             return None;
         }
         let x0 = u.floor() as isize;
@@ -137,9 +117,8 @@ impl GreyImage {
             return self.clone();
         }
         let radius = (3.0 * sigma_px).ceil() as isize;
-        let mut kernel: Vec<f32> = (-radius..=radius)
-            .map(|i| (-(i * i) as f64 / (2.0 * sigma_px * sigma_px)).exp() as f32)
-            .collect();
+        let mut kernel: Vec<f32> =
+            (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma_px * sigma_px)).exp() as f32).collect();
         let s: f32 = kernel.iter().sum();
         kernel.iter_mut().for_each(|k| *k /= s);
         let (w, h) = (self.width, self.height);
@@ -153,11 +132,7 @@ impl GreyImage {
                 tmp[y * w + x] = acc;
             }
         }
-        let tmp = GreyImage {
-            width: w,
-            height: h,
-            data: tmp,
-        };
+        let tmp = GreyImage { width: w, height: h, data: tmp };
         let mut out = vec![0f32; w * h];
         for y in 0..h {
             for x in 0..w {
@@ -168,11 +143,7 @@ impl GreyImage {
                 out[y * w + x] = acc;
             }
         }
-        GreyImage {
-            width: w,
-            height: h,
-            data: out,
-        }
+        GreyImage { width: w, height: h, data: out }
     }
 
     /// Sobel gradients (per pixel of intensity, i.e. the 3x3 Sobel sum divided by 8).
@@ -263,15 +234,7 @@ pub fn canny(img: &GreyImage, low: f32, high: f32) -> Vec<EdgePixel> {
             }
         }
     }
-    (0..w * h)
-        .filter(|&i| keep[i])
-        .map(|i| EdgePixel {
-            x: i % w,
-            y: i / w,
-            gx: gx[i],
-            gy: gy[i],
-        })
-        .collect()
+    (0..w * h).filter(|&i| keep[i]).map(|i| EdgePixel { x: i % w, y: i / w, gx: gx[i], gy: gy[i] }).collect()
 }
 
 /// A binary mask.
@@ -314,11 +277,7 @@ impl Mask {
                 out[y as usize * self.width + x as usize] = v;
             }
         }
-        Mask {
-            width: self.width,
-            height: self.height,
-            data: out,
-        }
+        Mask { width: self.width, height: self.height, data: out }
     }
 
     /// 3x3 opening followed by 3x3 closing.
@@ -360,11 +319,7 @@ impl Mask {
                 stack.push(i + w);
             }
         }
-        Mask {
-            width: w,
-            height: h,
-            data: outside.iter().map(|o| !o).collect(),
-        }
+        Mask { width: w, height: h, data: outside.iter().map(|o| !o).collect() }
     }
 }
 
@@ -428,10 +383,7 @@ pub fn connected_components(mask: &Mask, min_area: usize) -> Vec<Component> {
             }
         }
         if pixels.len() >= min_area {
-            out.push(Component {
-                pixels,
-                crack_edges: crack,
-            });
+            out.push(Component { pixels, crack_edges: crack });
         }
     }
     out
@@ -472,28 +424,18 @@ pub fn colour_mask(img: &Image, hue_deg: f64, hue_window_deg: f64, s_min: f64, v
             })
             .collect(),
     };
-    Mask {
-        width: img.width,
-        height: img.height,
-        data,
-    }
+    Mask { width: img.width, height: img.height, data }
 }
 
 /// Saturation channel scaled to 0..255 (the scalar image used to locate colour-target edges).
 pub fn saturation_image(img: &Image) -> GreyImage {
     let data = match img.format {
         PixelFormat::Mono8 => img.data.iter().map(|&v| v as f32).collect(),
-        PixelFormat::Rgb8 => img
-            .data
-            .chunks_exact(3)
-            .map(|p| (rgb_to_hsv(p[0], p[1], p[2]).1 * 255.0) as f32)
-            .collect(),
+        PixelFormat::Rgb8 => {
+            img.data.chunks_exact(3).map(|p| (rgb_to_hsv(p[0], p[1], p[2]).1 * 255.0) as f32).collect()
+        }
     };
-    GreyImage {
-        width: img.width,
-        height: img.height,
-        data,
-    }
+    GreyImage { width: img.width, height: img.height, data }
 }
 
 /// 2-D convex hull (monotone chain) of integer points; returns its area (pixels^2).
@@ -504,12 +446,17 @@ pub fn convex_hull_area(points: &[(i64, i64)]) -> f64 {
     if p.len() < 3 {
         return 0.0;
     }
-    let cross = |o: (i64, i64), a: (i64, i64), b: (i64, i64)| {
-        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
-    };
+    let cross = |o: (i64, i64), a: (i64, i64), b: (i64, i64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
     let mut hull: Vec<(i64, i64)> = Vec::with_capacity(2 * p.len());
-    for &q in p.iter().chain(p.iter().rev().skip(1)) {
+    for &q in &p {
         while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0 {
+            hull.pop();
+        }
+        hull.push(q);
+    }
+    let lower = hull.len() + 1;
+    for &q in p.iter().rev().skip(1) {
+        while hull.len() >= lower && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0 {
             hull.pop();
         }
         hull.push(q);
@@ -535,11 +482,7 @@ mod tests {
                 (x - cx).powi(2) + (y - cy).powi(2) <= r * r
             })
             .collect();
-        Mask {
-            width: w,
-            height: h,
-            data,
-        }
+        Mask { width: w, height: h, data }
     }
 
     #[test]
@@ -579,15 +522,8 @@ mod tests {
     #[test]
     fn canny_finds_step_edge() {
         let (w, h) = (40, 20);
-        let data = (0..w * h)
-            .map(|i| if i % w < 20 { 50.0 } else { 200.0 })
-            .collect();
-        let g = GreyImage {
-            width: w,
-            height: h,
-            data,
-        }
-        .gaussian_blur(1.0);
+        let data = (0..w * h).map(|i| if i % w < 20 { 50.0 } else { 200.0 }).collect();
+        let g = GreyImage { width: w, height: h, data }.gaussian_blur(1.0);
         let e = canny(&g, 5.0, 20.0);
         assert!(!e.is_empty());
         assert!(e.iter().all(|p| p.x == 19 || p.x == 20));

@@ -33,6 +33,8 @@
 //! range / elevation biases do not average out over time: more scenes help, more sweeps per
 //! scene do not.
 #![deny(missing_docs)]
+// `!(x > 0.0)` is used on purpose: it also rejects NaN, which `x <= 0.0` would let through.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 mod calibrator;
 pub mod conic;
@@ -43,17 +45,15 @@ pub mod image;
 mod lidar;
 
 pub use calibrator::{
-    Accepted, Calibrator, Config, Observation, Progress, RejectReason, Rejected, Report, Scene,
-    quadrant_of,
+    Accepted, Calibrator, Config, Observation, Progress, RejectReason, Rejected, Report, Scene, quadrant_of,
 };
 pub use detect::{DetectorConfig, ImageDetection, ImageRejection, Route, detect_sphere};
 pub use error::SphereError;
 pub use extrinsic::{
-    CenterPair, ExtrinsicConfig, ExtrinsicSolution, LeaveOneOut, SceneResidual, check_geometry,
-    kabsch, solve_extrinsic,
+    CenterPair, ExtrinsicConfig, ExtrinsicSolution, LeaveOneOut, SceneResidual, check_geometry, kabsch, solve_extrinsic,
 };
 pub use image::{Image, PixelFormat};
 pub use lidar::{
-    LidarConfig, LidarDetection, LidarRejection, Sweep, algebraic_sphere, detect_lidar_sphere,
-    per_ray_medians, sphere_from_three_points,
+    LidarConfig, LidarDetection, LidarRejection, Sweep, algebraic_sphere, detect_lidar_sphere, per_ray_medians,
+    sphere_from_three_points,
 };

@@ -183,14 +183,9 @@ impl LidarRejection {
 impl fmt::Display for LidarRejection {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            LidarRejection::WrongRadius {
-                free_radius_m,
-                radius_m,
-            } => write!(
-                f,
-                "{}: free radius {free_radius_m:.3} m vs {radius_m:.3} m",
-                self.key()
-            ),
+            LidarRejection::WrongRadius { free_radius_m, radius_m } => {
+                write!(f, "{}: free radius {free_radius_m:.3} m vs {radius_m:.3} m", self.key())
+            }
             LidarRejection::MultipleSpheres { count } => write!(f, "{}: {count}", self.key()),
             _ => write!(f, "{}", self.key()),
         }
@@ -200,11 +195,7 @@ impl fmt::Display for LidarRejection {
 fn median_in_place(v: &mut [f64]) -> f64 {
     v.sort_unstable_by(|a, b| a.total_cmp(b));
     let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 /// Reduces a static accumulation to one point per ray (median range along the mean
@@ -213,17 +204,11 @@ fn median_in_place(v: &mut [f64]) -> f64 {
 /// instead (and `false`) when rays do not repeat (non-repetitive scan patterns, one sweep).
 pub fn per_ray_medians(sweeps: &[Sweep], cfg: &LidarConfig) -> (Vec<Vector3<f64>>, bool) {
     let finite = |p: &Vector3<f64>| p.iter().all(|v| v.is_finite()) && p.norm() > 1e-6;
-    let raw: Vec<Vector3<f64>> = sweeps
-        .iter()
-        .flat_map(|s| s.points.iter().copied())
-        .filter(finite)
-        .collect();
+    let raw: Vec<Vector3<f64>> = sweeps.iter().flat_map(|s| s.points.iter().copied()).filter(finite).collect();
     if sweeps.len() < cfg.min_returns_per_ray {
         return (raw, false);
     }
-    let all_ids = sweeps
-        .iter()
-        .all(|s| s.ray_ids.as_ref().is_some_and(|r| r.len() == s.points.len()));
+    let all_ids = sweeps.iter().all(|s| s.ray_ids.as_ref().is_some_and(|r| r.len() == s.points.len()));
     let mut groups: HashMap<u64, (Vector3<f64>, Vec<f64>)> = HashMap::new();
     if all_ids {
         for s in sweeps {
@@ -233,9 +218,7 @@ pub fn per_ray_medians(sweeps: &[Sweep], cfg: &LidarConfig) -> (Vec<Vector3<f64>
                         continue;
                     }
                     let r = p.norm();
-                    let g = groups
-                        .entry(*id as u64)
-                        .or_insert_with(|| (Vector3::zeros(), Vec::new()));
+                    let g = groups.entry(*id as u64).or_insert_with(|| (Vector3::zeros(), Vec::new()));
                     g.0 += p / r;
                     g.1.push(r);
                 }
@@ -252,9 +235,7 @@ pub fn per_ray_medians(sweeps: &[Sweep], cfg: &LidarConfig) -> (Vec<Vector3<f64>
             let el = (p.z / r).asin();
             let key = (((az / cell).floor() as i64 & 0xffff_ffff) as u64) << 32
                 | (((el / cell).floor() as i64) & 0xffff_ffff) as u64;
-            let g = groups
-                .entry(key)
-                .or_insert_with(|| (Vector3::zeros(), Vec::new()));
+            let g = groups.entry(key).or_insert_with(|| (Vector3::zeros(), Vec::new()));
             g.0 += p / r;
             g.1.push(r);
         }
@@ -287,11 +268,7 @@ pub fn per_ray_medians(sweeps: &[Sweep], cfg: &LidarConfig) -> (Vec<Vector3<f64>
 type Key = (i64, i64, i64);
 
 fn key_of(p: &Vector3<f64>, cell: f64) -> Key {
-    (
-        (p.x / cell).floor() as i64,
-        (p.y / cell).floor() as i64,
-        (p.z / cell).floor() as i64,
-    )
+    ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64)
 }
 
 /// Hash grid over points for radius queries.
@@ -353,23 +330,22 @@ fn sor(points: &[Vector3<f64>], k: usize, ratio: f64, voxel: f64) -> Vec<bool> {
     if k == 0 || points.len() <= k {
         return vec![true; points.len()];
     }
-    let grid = Grid::new(points, voxel * 2.0);
+    // Cell of a few voxels: one 27-cell lookup per query, a second at twice the radius for
+    // sparse (far) points; points without k neighbours there are kept (not judged).
+    let cell = (4.0 * voxel).max(0.15);
+    let grid = Grid::new(points, cell);
     let mut buf = Vec::new();
     let mut mean_d = vec![f64::INFINITY; points.len()];
     for (i, p) in points.iter().enumerate() {
-        let mut radius = voxel * 2.0;
-        for _ in 0..4 {
+        let mut radius = cell;
+        for _ in 0..2 {
             grid.within(points, p, radius, &mut buf);
             if buf.len() > k {
                 break;
             }
             radius *= 2.0;
         }
-        let mut d: Vec<f64> = buf
-            .iter()
-            .filter(|&&j| j != i)
-            .map(|&j| (points[j] - p).norm())
-            .collect();
+        let mut d: Vec<f64> = buf.iter().filter(|&&j| j != i).map(|&j| (points[j] - p).norm()).collect();
         if d.len() < k {
             continue;
         }
@@ -383,15 +359,11 @@ fn sor(points: &[Vector3<f64>], k: usize, ratio: f64, voxel: f64) -> Vec<bool> {
     let m = fin.iter().sum::<f64>() / fin.len() as f64;
     let sd = (fin.iter().map(|v| (v - m).powi(2)).sum::<f64>() / fin.len() as f64).sqrt();
     let thr = m + ratio * sd;
-    mean_d.iter().map(|&v| v <= thr).collect()
+    mean_d.iter().map(|&v| !v.is_finite() || v <= thr).collect()
 }
 
 /// RANSAC ground plane (normal within the tilt limit of z); returns keep flags.
-fn remove_ground<R: Rng + ?Sized>(
-    points: &[Vector3<f64>],
-    cfg: &LidarConfig,
-    rng: &mut R,
-) -> Vec<bool> {
+fn remove_ground<R: Rng + ?Sized>(points: &[Vector3<f64>], cfg: &LidarConfig, rng: &mut R) -> Vec<bool> {
     let n = points.len();
     if n < 3 {
         return vec![true; n];
@@ -412,19 +384,15 @@ fn remove_ground<R: Rng + ?Sized>(
             continue;
         }
         let d = -nrm.dot(&a);
-        let count = points
-            .iter()
-            .filter(|p| (nrm.dot(p) + d).abs() < cfg.ground_distance_m)
-            .count();
+        let count = points.iter().filter(|p| (nrm.dot(p) + d).abs() < cfg.ground_distance_m).count();
         if best.as_ref().is_none_or(|(bc, _, _)| count > *bc) {
             best = Some((count, nrm, d));
         }
     }
     match best {
-        Some((count, nrm, d)) if count as f64 >= cfg.ground_min_fraction * n as f64 => points
-            .iter()
-            .map(|p| (nrm.dot(p) + d).abs() >= cfg.ground_distance_m)
-            .collect(),
+        Some((count, nrm, d)) if count as f64 >= cfg.ground_min_fraction * n as f64 => {
+            points.iter().map(|p| (nrm.dot(p) + d).abs() >= cfg.ground_distance_m).collect()
+        }
         _ => vec![true; n],
     }
 }
@@ -464,12 +432,7 @@ fn clusters(points: &[Vector3<f64>], tol: f64) -> Vec<Vec<usize>> {
 
 /// Centre of the sphere of radius `r` through three points, on the far side from the sensor
 /// (the visible cap faces the origin). `None` when the points' circumradius exceeds `r`.
-pub fn sphere_from_three_points(
-    a: &Vector3<f64>,
-    b: &Vector3<f64>,
-    c: &Vector3<f64>,
-    r: f64,
-) -> Option<Vector3<f64>> {
+pub fn sphere_from_three_points(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>, r: f64) -> Option<Vector3<f64>> {
     let ab = b - a;
     let ac = c - a;
     let n = ab.cross(&ac);
@@ -527,9 +490,7 @@ impl LeastSquaresProblem for KnownRadius<'_> {
     fn residuals(&self, c: &Vector3<f64>) -> DVector<f64> {
         DVector::from_iterator(
             self.points.len(),
-            self.points
-                .iter()
-                .map(|p| ((p - c).norm() - self.radius) / self.sigma),
+            self.points.iter().map(|p| ((p - c).norm() - self.radius) / self.sigma),
         )
     }
     fn jacobian(&self, c: &Vector3<f64>) -> Option<DMatrix<f64>> {
@@ -559,30 +520,23 @@ impl LeastSquaresProblem for FreeRadius<'_> {
     }
     fn residuals(&self, x: &Vector4<f64>) -> DVector<f64> {
         let c = Vector3::new(x[0], x[1], x[2]);
-        DVector::from_iterator(
-            self.points.len(),
-            self.points.iter().map(|p| (p - c).norm() - x[3]),
-        )
+        DVector::from_iterator(self.points.len(), self.points.iter().map(|p| (p - c).norm() - x[3]))
     }
     fn retract(&self, x: &Vector4<f64>, d: &DVector<f64>) -> Vector4<f64> {
         x + Vector4::new(d[0], d[1], d[2], d[3])
     }
 }
 
+/// Centre, covariance, RMS (m) and inlier points of a refinement.
+type Refined = (Vector3<f64>, Matrix3<f64>, f64, Vec<Vector3<f64>>);
+
 /// Robust known-radius refinement: Huber IRLS with a MAD scale, then incidence gating.
 /// Returns centre, covariance, RMS and the inlier points.
-fn refine_known_radius(
-    pts: &[Vector3<f64>],
-    init: Vector3<f64>,
-    cfg: &LidarConfig,
-) -> Option<(Vector3<f64>, Matrix3<f64>, f64, Vec<Vector3<f64>>)> {
+fn refine_known_radius(pts: &[Vector3<f64>], init: Vector3<f64>, cfg: &LidarConfig) -> Option<Refined> {
     let r = cfg.radius_m;
     let mut c = init;
-    let mut sel: Vec<Vector3<f64>> = pts
-        .iter()
-        .filter(|p| ((*p - c).norm() - r).abs() < cfg.inlier_m)
-        .copied()
-        .collect();
+    let mut sel: Vec<Vector3<f64>> =
+        pts.iter().filter(|p| ((*p - c).norm() - r).abs() < cfg.inlier_m).copied().collect();
     let mut cov = Matrix3::identity() * f64::INFINITY;
     let mut rms = f64::INFINITY;
     let max_inc = cfg.max_incidence_deg.to_radians().cos();
@@ -592,15 +546,9 @@ fn refine_known_radius(
         }
         let res: Vec<f64> = sel.iter().map(|p| (p - c).norm() - r).collect();
         let sigma = (stats::mad(&res).unwrap_or(cfg.inlier_m) * stats::MAD_TO_SIGMA).max(5e-4);
-        let prob = KnownRadius {
-            points: &sel,
-            radius: r,
-            sigma,
-        };
+        let prob = KnownRadius { points: &sel, radius: r, sigma };
         let lmcfg = LmConfig {
-            loss: RobustLoss::Huber {
-                k: calib_core::robust::HUBER_95,
-            },
+            loss: RobustLoss::Huber { k: calib_core::robust::HUBER_95 },
             max_iterations: 50,
             ..LmConfig::default()
         };
@@ -642,9 +590,7 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
         .into_iter()
         .filter(|p| {
             let r = p.norm();
-            r >= cfg.roi_min_range_m
-                && r <= cfg.roi_max_range_m
-                && cfg.roi_min_x_m.is_none_or(|x| p.x > x)
+            r >= cfg.roi_min_range_m && r <= cfg.roi_max_range_m && cfg.roi_min_x_m.is_none_or(|x| p.x > x)
         })
         .collect();
     if roi.is_empty() {
@@ -657,10 +603,8 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
     let keep_g = remove_ground(&c1, cfg, rng);
     let idx2: Vec<usize> = (0..c1.len()).filter(|&i| keep_g[i]).map(|i| idx1[i]).collect();
     let c2: Vec<Vector3<f64>> = idx2.iter().map(|&i| cents[i]).collect();
-    let groups: Vec<Vec<usize>> = clusters(&c2, cfg.cluster_tolerance_m)
-        .into_iter()
-        .filter(|g| g.len() >= cfg.min_cluster_voxels)
-        .collect();
+    let groups: Vec<Vec<usize>> =
+        clusters(&c2, cfg.cluster_tolerance_m).into_iter().filter(|g| g.len() >= cfg.min_cluster_voxels).collect();
     if groups.is_empty() {
         return Err(LidarRejection::NoCluster);
     }
@@ -668,10 +612,7 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
     let mut found: Vec<LidarDetection> = Vec::new();
     let mut wrong_radius = None;
     for g in groups {
-        let cpts: Vec<Vector3<f64>> = g
-            .iter()
-            .flat_map(|&k| members[idx2[k]].iter().map(|&i| roi[i]))
-            .collect();
+        let cpts: Vec<Vector3<f64>> = g.iter().flat_map(|&k| members[idx2[k]].iter().map(|&i| roi[i])).collect();
         if cpts.len() < cfg.min_inliers {
             continue;
         }
@@ -690,10 +631,7 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
                 continue;
             };
             grid.within(&cpts, &center, r + cfg.inlier_m, &mut near);
-            let count = near
-                .iter()
-                .filter(|&&i| ((cpts[i] - center).norm() - r).abs() < cfg.inlier_m)
-                .count();
+            let count = near.iter().filter(|&&i| ((cpts[i] - center).norm() - r).abs() < cfg.inlier_m).count();
             if best.as_ref().is_none_or(|(bc, _)| count > *bc) {
                 best = Some((count, center));
             }
@@ -713,10 +651,7 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
         // Purity: points near the sphere that are not on its surface (a bigger or smaller
         // ball, a bush) make the candidate fail.
         grid.within(&cpts, &center, r + 2.0 * cfg.inlier_m, &mut near);
-        let on = near
-            .iter()
-            .filter(|&&i| ((cpts[i] - center).norm() - r).abs() < cfg.inlier_m)
-            .count();
+        let on = near.iter().filter(|&&i| ((cpts[i] - center).norm() - r).abs() < cfg.inlier_m).count();
         if (on as f64) < cfg.min_purity * near.len() as f64 {
             continue;
         }
@@ -732,20 +667,13 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
         )
         .ok();
         let (free_r, free_std) = match &free {
-            Some(rep) => (
-                rep.params[3],
-                rep.covariance
-                    .as_ref()
-                    .map(|c| c[(3, 3)].max(0.0).sqrt())
-                    .unwrap_or(f64::INFINITY),
-            ),
+            Some(rep) => {
+                (rep.params[3], rep.covariance.as_ref().map(|c| c[(3, 3)].max(0.0).sqrt()).unwrap_or(f64::INFINITY))
+            }
             None => (f64::NAN, f64::INFINITY),
         };
         if !((free_r - r).abs() < cfg.free_radius_tol_m.max(4.0 * free_std.min(r))) {
-            wrong_radius = Some(LidarRejection::WrongRadius {
-                free_radius_m: free_r,
-                radius_m: r,
-            });
+            wrong_radius = Some(LidarRejection::WrongRadius { free_radius_m: free_r, radius_m: r });
             continue;
         }
         found.push(LidarDetection {
@@ -761,10 +689,7 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
     // The same ball split into two clusters counts once.
     let mut distinct: Vec<LidarDetection> = Vec::new();
     for d in found {
-        if let Some(e) = distinct
-            .iter_mut()
-            .find(|e| (e.center_m - d.center_m).norm() < r)
-        {
+        if let Some(e) = distinct.iter_mut().find(|e| (e.center_m - d.center_m).norm() < r) {
             if d.inliers > e.inliers {
                 *e = d;
             }
@@ -789,9 +714,7 @@ mod tests {
     fn three_point_sphere_is_exact() {
         let c = Vector3::new(2.0, 0.3, -0.1);
         let r = 0.1;
-        let p = |az: f64, el: f64| {
-            c + Vector3::new(-(el.cos() * az.cos()), el.cos() * az.sin(), el.sin()) * r
-        };
+        let p = |az: f64, el: f64| c + Vector3::new(-(el.cos() * az.cos()), el.cos() * az.sin(), el.sin()) * r;
         let s = sphere_from_three_points(&p(0.1, 0.2), &p(-0.5, 0.1), &p(0.3, -0.6), r).unwrap();
         assert!((s - c).norm() < 1e-12, "{s}");
         let pts: Vec<_> = (0..20).map(|i| p(i as f64 * 0.2 - 2.0, (i as f64 * 0.7).sin() * 0.8)).collect();
@@ -804,10 +727,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let d = Vector3::new(1.0, 0.0, 0.0);
         let sweeps: Vec<Sweep> = (0..41)
-            .map(|_| Sweep {
-                points: vec![d * (2.0 + rng.random_range(-0.01..0.01))],
-                ray_ids: Some(vec![7]),
-            })
+            .map(|_| Sweep { points: vec![d * (2.0 + rng.random_range(-0.01..0.01))], ray_ids: Some(vec![7]) })
             .collect();
         let (pts, med) = per_ray_medians(&sweeps, &LidarConfig::default());
         assert!(med);
@@ -820,17 +740,8 @@ mod tests {
     fn empty_and_nan_clouds_are_rejected() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let cfg = LidarConfig::default();
-        assert_eq!(
-            detect_lidar_sphere(&[], &cfg, &mut rng),
-            Err(LidarRejection::EmptyCloud)
-        );
-        let nan = Sweep {
-            points: vec![Vector3::new(f64::NAN, 0.0, 0.0); 10],
-            ray_ids: None,
-        };
-        assert_eq!(
-            detect_lidar_sphere(&[nan], &cfg, &mut rng),
-            Err(LidarRejection::EmptyCloud)
-        );
+        assert_eq!(detect_lidar_sphere(&[], &cfg, &mut rng), Err(LidarRejection::EmptyCloud));
+        let nan = Sweep { points: vec![Vector3::new(f64::NAN, 0.0, 0.0); 10], ray_ids: None };
+        assert_eq!(detect_lidar_sphere(&[nan], &cfg, &mut rng), Err(LidarRejection::EmptyCloud));
     }
 }

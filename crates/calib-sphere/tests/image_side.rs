@@ -1,6 +1,7 @@
 //! Image-side acceptance tests on synthetic renders with ground truth.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test / bench code: panics are failures
 mod common;
-use calib_core::camera::{PlumbBob, Pinhole};
+use calib_core::camera::{Pinhole, PlumbBob};
 use calib_sphere::{DetectorConfig, ImageRejection, Route, detect_sphere};
 use calib_synth::sphere::{ImageRenderConfig, scene_centres};
 use common::*;
@@ -9,20 +10,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn colour_cfg() -> DetectorConfig {
-    DetectorConfig {
-        radius_m: RADIUS,
-        target_hue_deg: Some(ORANGE_HUE),
-        ..DetectorConfig::default()
-    }
+    DetectorConfig { radius_m: RADIUS, target_hue_deg: Some(ORANGE_HUE), ..DetectorConfig::default() }
 }
 
 fn edge_cfg() -> DetectorConfig {
-    DetectorConfig {
-        radius_m: RADIUS,
-        target_hue_deg: None,
-        use_edges: true,
-        ..DetectorConfig::default()
-    }
+    DetectorConfig { radius_m: RADIUS, target_hue_deg: None, use_edges: true, ..DetectorConfig::default() }
 }
 
 /// Clean renders (4x supersampling, blur 0.8 px, noise 3 grey levels): the centre image
@@ -40,12 +32,16 @@ fn clean_render_centre_error_below_half_pixel() {
         let (img, truth) = render(cam, &[ball(*c)], &ImageRenderConfig::default(), &mut rng);
         let truth = truth[0].unwrap();
         for (cfg, route) in [(colour_cfg(), Route::Colour), (edge_cfg(), Route::Edges)] {
-            let det = detect_sphere(&img, cam, &cfg, &mut rng)
-                .unwrap_or_else(|e| panic!("scene {i} {route:?}: {e}"));
+            let det = detect_sphere(&img, cam, &cfg, &mut rng).unwrap_or_else(|e| panic!("scene {i} {route:?}: {e}"));
             assert_eq!(det.route, route);
             let err = (det.center_px - truth).norm();
             let dep = det.center_cam_m.norm() - c.norm();
-            eprintln!("scene {i} {route:?} distorted={distorted}: err {err:.3} px, depth err {:.1} mm, rms {:.3}, comp {:.2} px", dep * 1e3, det.rms_px, det.compensation_px);
+            eprintln!(
+                "scene {i} {route:?} distorted={distorted}: err {err:.3} px, depth err {:.1} mm, rms {:.3}, comp {:.2} px",
+                dep * 1e3,
+                det.rms_px,
+                det.compensation_px
+            );
             worst = worst.max(err);
             assert!(err < 0.5, "scene {i} {route:?}: {err} px");
             // Depth from size: 0.3 px on a ~40 px radius is ~1 % of depth.
@@ -61,10 +57,7 @@ fn damaged_and_occluded_targets() {
     let mut rng = ChaCha8Rng::seed_from_u64(12);
     let cam = camera();
     let c = Vector3::new(0.2, -0.1, 1.8);
-    let cfg = DetectorConfig {
-        expect_damage: true,
-        ..colour_cfg()
-    };
+    let cfg = DetectorConfig { expect_damage: true, ..colour_cfg() };
     let truth_px = nalgebra::Vector2::new(900.0 * c.x / c.z + 640.0, 900.0 * c.y / c.z + 360.0);
     let cases = [
         ImageRenderConfig {
@@ -101,7 +94,8 @@ fn bad_images_are_rejected_with_reason() {
         let e = detect_sphere(&img, &cam, &cfg, &mut rng).unwrap_err();
         eprintln!("no ball: {e}");
         // Two balls.
-        let (img, _) = render(&cam, &[ball(Vector3::new(-0.4, 0.0, 2.0)), ball(Vector3::new(0.4, 0.0, 2.0))], &rc, &mut rng);
+        let (img, _) =
+            render(&cam, &[ball(Vector3::new(-0.4, 0.0, 2.0)), ball(Vector3::new(0.4, 0.0, 2.0))], &rc, &mut rng);
         let e = detect_sphere(&img, &cam, &cfg, &mut rng).unwrap_err();
         assert_eq!(e, ImageRejection::MultipleBalls { count: 2 });
         // Half out of the image (centre 10 px from the left border).
@@ -111,7 +105,10 @@ fn bad_images_are_rejected_with_reason() {
         let e = detect_sphere(&img, &cam, &cfg, &mut rng).unwrap_err();
         eprintln!("half out: {e}");
         // Cut contour: rejected as partly outside, low coverage or too few contour points.
-        assert!(matches!(&e, ImageRejection::Candidate(b) if matches!(**b, ImageRejection::PartlyOutsideImage | ImageRejection::LowCoverage { .. } | ImageRejection::TooFewEdges { .. })) , "{e:?}");
+        assert!(
+            matches!(&e, ImageRejection::Candidate(b) if matches!(**b, ImageRejection::PartlyOutsideImage | ImageRejection::LowCoverage { .. } | ImageRejection::TooFewEdges { .. })),
+            "{e:?}"
+        );
         // Far too big for the depth range (a ball at 0.5 m with the 1-5 m prior).
         let (img, _) = render(&cam, &[ball(Vector3::new(0.0, 0.0, 0.5))], &rc, &mut rng);
         let r = detect_sphere(&img, &cam, &cfg, &mut rng);

@@ -35,10 +35,7 @@ impl Scene {
     /// The spec's asymmetric target (main body 1.2 x 0.8 x 1.0 m, an offset 0.6 x 0.4 x 0.6 m top
     /// block and a 0.3 x 0.3 x 0.5 m side block) with its base centre at `c`.
     pub fn asymmetric_target(c: Vector3<f64>) -> Self {
-        let b = |lo: [f64; 3], hi: [f64; 3]| Aabb {
-            min: c + Vector3::from(lo),
-            max: c + Vector3::from(hi),
-        };
+        let b = |lo: [f64; 3], hi: [f64; 3]| Aabb { min: c + Vector3::from(lo), max: c + Vector3::from(hi) };
         Self {
             boxes: vec![
                 b([-0.6, -0.4, 0.0], [0.6, 0.4, 1.0]),
@@ -209,11 +206,7 @@ impl Drive {
     pub fn length_m(&self) -> f64 {
         match self.path {
             Path::UTurn { radius_m, straight_m } => 2.0 * straight_m + std::f64::consts::PI * radius_m,
-            Path::SCurve {
-                radius_m,
-                arc_rad,
-                straight_m,
-            } => 2.0 * straight_m + 2.0 * arc_rad * radius_m,
+            Path::SCurve { radius_m, arc_rad, straight_m } => 2.0 * straight_m + 2.0 * arc_rad * radius_m,
             Path::Straight { length_m, .. } => length_m,
         }
     }
@@ -237,11 +230,7 @@ impl Drive {
                     (-e, -2.0 * r, -std::f64::consts::PI, 0.0)
                 }
             }
-            Path::SCurve {
-                radius_m: r,
-                arc_rad: a,
-                straight_m: l,
-            } => {
+            Path::SCurve { radius_m: r, arc_rad: a, straight_m: l } => {
                 if s < l {
                     return (s - l, 0.0, 0.0, 0.0);
                 }
@@ -269,10 +258,7 @@ impl Drive {
     pub fn world_from_vehicle(&self, t: f64) -> Isometry3<f64> {
         let s = (t * self.speed_m_s).clamp(0.0, self.length_m());
         let (x, y, yaw, _) = self.planar(s);
-        Isometry3::from_parts(
-            Translation3::new(x, y, 0.0),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
-        )
+        Isometry3::from_parts(Translation3::new(x, y, 0.0), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw))
     }
 
     /// True yaw rate (rad/s).
@@ -346,10 +332,7 @@ pub fn calib_rig(three: bool) -> Vec<Isometry3<f64>> {
             UnitQuaternion::from_euler_angles(rpy[0].to_radians(), rpy[1].to_radians(), rpy[2].to_radians()),
         )
     };
-    let mut v = vec![
-        t([0.0, 10.0, 0.0], [2.259, 0.0, 1.938]),
-        t([0.0, 10.0, 180.0], [-0.399, 0.003, 2.098]),
-    ];
+    let mut v = vec![t([0.0, 10.0, 0.0], [2.259, 0.0, 1.938]), t([0.0, 10.0, 180.0], [-0.399, 0.003, 2.098])];
     if three {
         v.push(t([0.0, 8.0, 90.0], [0.9, 0.85, 1.85]));
     }
@@ -361,13 +344,7 @@ impl Scenario {
     pub fn u_turn(three_sensors: bool) -> Self {
         Self {
             scene: Scene::asymmetric_target(Vector3::new(15.0, -9.0, 0.0)).turned(TARGET_YAW_RAD),
-            drive: Drive {
-                path: Path::UTurn {
-                    radius_m: 9.1,
-                    straight_m: 10.0,
-                },
-                speed_m_s: 1.5,
-            },
+            drive: Drive { path: Path::UTurn { radius_m: 9.1, straight_m: 10.0 }, speed_m_s: 1.5 },
             vehicle_from_lidar: calib_rig(three_sensors),
             lidar: LidarModel::default(),
             sweep_rate_hz: 2.0,
@@ -382,11 +359,7 @@ impl Scenario {
     pub fn s_curve(three_sensors: bool) -> Self {
         Self {
             drive: Drive {
-                path: Path::SCurve {
-                    radius_m: 12.0,
-                    arc_rad: 60f64.to_radians(),
-                    straight_m: 8.0,
-                },
+                path: Path::SCurve { radius_m: 12.0, arc_rad: 60f64.to_radians(), straight_m: 8.0 },
                 speed_m_s: 1.5,
             },
             scene: Scene::asymmetric_target(Vector3::new(12.0, -6.0, 0.0)).turned(TARGET_YAW_RAD),
@@ -397,13 +370,7 @@ impl Scenario {
     /// A straight pass along x, target 9 m to the right (the negative control).
     pub fn straight(three_sensors: bool) -> Self {
         Self {
-            drive: Drive {
-                path: Path::Straight {
-                    start_x_m: -5.0,
-                    length_m: 40.0,
-                },
-                speed_m_s: 1.5,
-            },
+            drive: Drive { path: Path::Straight { start_x_m: -5.0, length_m: 40.0 }, speed_m_s: 1.5 },
             ..Self::u_turn(three_sensors)
         }
     }
@@ -500,11 +467,7 @@ pub fn generate(sc: &Scenario, seed: u64) -> Data {
         .collect();
     let dur = sc.drive.duration_s();
     let nz = |s: f64, rng: &mut ChaCha8Rng| -> f64 {
-        if s > 0.0 {
-            Normal::new(0.0, s).map_or(0.0, |n| n.sample(rng))
-        } else {
-            0.0
-        }
+        if s > 0.0 { Normal::new(0.0, s).map_or(0.0, |n| n.sample(rng)) } else { 0.0 }
     };
     let pn = sc.pose_noise;
     let mut poses = Vec::new();
@@ -516,7 +479,11 @@ pub fn generate(sc: &Scenario, seed: u64) -> Data {
         let meas = Isometry3::from_parts(
             Translation3::from(
                 truth.translation.vector
-                    + Vector3::new(nz(pn.position_m, &mut rng), nz(pn.position_m, &mut rng), nz(pn.position_m, &mut rng)),
+                    + Vector3::new(
+                        nz(pn.position_m, &mut rng),
+                        nz(pn.position_m, &mut rng),
+                        nz(pn.position_m, &mut rng),
+                    ),
             ),
             UnitQuaternion::from_euler_angles(
                 r + nz(pn.roll_pitch_rad, &mut rng),
@@ -541,20 +508,10 @@ pub fn generate(sc: &Scenario, seed: u64) -> Data {
             let t = (k as f64 + 0.5) / sc.sweep_rate_hz + 0.013 * s as f64;
             let truth = sc.drive.world_from_vehicle(t);
             let points = scan(&sc.scene, &sc.lidar, &dirs, &(truth * ext), &mut rng);
-            sweeps.push(SimSweep {
-                sensor: s,
-                time_s: t,
-                points,
-                true_world_from_vehicle: truth,
-            });
+            sweeps.push(SimSweep { sensor: s, time_s: t, points, true_world_from_vehicle: truth });
         }
     }
-    Data {
-        sweeps,
-        poses,
-        true_vehicle_from_lidar: sc.vehicle_from_lidar.clone(),
-        initial_vehicle_from_lidar: initial,
-    }
+    Data { sweeps, poses, true_vehicle_from_lidar: sc.vehicle_from_lidar.clone(), initial_vehicle_from_lidar: initial }
 }
 
 #[cfg(test)]

@@ -4,9 +4,7 @@
 //! Fields are evaluated exactly through the calib-core camera model at the full-resolution
 //! centres of the field pixels: field pixel (row i, col j) of a `w x h` field over a `W x H`
 //! image with `s = W/w` sits at `(s·j + (s−1)/2, s·i + (s−1)/2)`.
-use calib_core::camera::{
-    Camera, CameraModel, Division, Pinhole, SimpleRadial, Ucm, field_at, up_from_roll_pitch,
-};
+use calib_core::camera::{Camera, CameraModel, Division, Pinhole, SimpleRadial, Ucm, field_at, up_from_roll_pitch};
 use nalgebra::{Vector2, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -47,21 +45,31 @@ pub struct SynthFields {
     pub latitude_confidence: Vec<f32>,
 }
 
+/// Image size and field resolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FieldGrid {
+    /// Image width, pixels.
+    pub image_width: u32,
+    /// Image height, pixels.
+    pub image_height: u32,
+    /// Field width (the image scaled by `image_width / field_width`).
+    pub field_width: usize,
+    /// Field height.
+    pub field_height: usize,
+}
+
 /// Fields of `camera` for the unit up direction `up_in_camera` (optical frame; gravity is
 /// its negative), with noise.
 pub fn perspective_fields<R: Rng + ?Sized>(
     camera: &Camera,
     up_in_camera: &Vector3<f64>,
-    image_width: u32,
-    image_height: u32,
-    field_width: usize,
-    field_height: usize,
+    grid: &FieldGrid,
     noise: &FieldNoise,
     rng: &mut R,
 ) -> SynthFields {
+    let (field_width, field_height) = (grid.field_width, grid.field_height);
     let n = field_width * field_height;
-    let s = image_width as f64 / field_width.max(1) as f64;
-    let _ = image_height;
+    let s = grid.image_width as f64 / field_width.max(1) as f64;
     let mut out = SynthFields {
         width: field_width,
         height: field_height,
@@ -189,12 +197,96 @@ impl PerspectiveScene {
     }
 
     /// Noisy fields of every view.
-    pub fn fields<R: Rng + ?Sized>(&self, field_width: usize, field_height: usize, noise: &FieldNoise, rng: &mut R) -> Vec<SynthFields> {
+    pub fn fields<R: Rng + ?Sized>(
+        &self,
+        field_width: usize,
+        field_height: usize,
+        noise: &FieldNoise,
+        rng: &mut R,
+    ) -> Vec<SynthFields> {
         self.ups
             .iter()
-            .map(|u| perspective_fields(&self.camera, u, self.image_width, self.image_height, field_width, field_height, noise, rng))
+            .map(|u| {
+                perspective_fields(
+                    &self.camera,
+                    u,
+                    &FieldGrid {
+                        image_width: self.image_width,
+                        image_height: self.image_height,
+                        field_width,
+                        field_height,
+                    },
+                    noise,
+                    rng,
+                )
+            })
             .collect()
     }
+}
+
+/// World-to-camera rotation of (roll, pitch, yaw): `R = R_z(r)·R_x(p)·R_y(y)` with the world
+/// y axis pointing down (spec §1), so `R·(0, −1, 0) = up_from_roll_pitch(r, p)`.
+pub fn camera_from_world(roll: f64, pitch: f64, yaw: f64) -> nalgebra::Matrix3<f64> {
+    let (cr, sr) = (roll.cos(), roll.sin());
+    let (cp, sp) = (pitch.cos(), pitch.sin());
+    let (cy, sy) = (yaw.cos(), yaw.sin());
+    let rz = nalgebra::Matrix3::new(cr, sr, 0.0, -sr, cr, 0.0, 0.0, 0.0, 1.0);
+    let rx = nalgebra::Matrix3::new(1.0, 0.0, 0.0, 0.0, cp, sp, 0.0, -sp, cp);
+    let ry = nalgebra::Matrix3::new(cy, 0.0, -sy, 0.0, 1.0, 0.0, sy, 0.0, cy);
+    rz * rx * ry
+}
+
+/// 8-bit grey image of a Manhattan scene: `lines` random 3D segments along the three world
+/// axes (2–4 m long, centres in a 10 x 6 x 10 m box around the camera), rendered through
+/// the exact projection (so distorted models give curved lines) as dark 2-px strokes on a
+/// light background.
+pub fn render_manhattan<R: Rng + ?Sized>(
+    camera: &Camera,
+    camera_from_world: &nalgebra::Matrix3<f64>,
+    width: usize,
+    height: usize,
+    lines: usize,
+    rng: &mut R,
+) -> Vec<u8> {
+    const BACKGROUND: u8 = 200;
+    const INK: u8 = 40;
+    const NEAR_M: f64 = 0.3;
+    let mut img = vec![BACKGROUND; width * height];
+    let mut drawn = 0;
+    let mut tries = 0;
+    while drawn < lines && tries < lines * 50 {
+        tries += 1;
+        let axis = rng.random_range(0..3usize);
+        let centre =
+            Vector3::new(rng.random_range(-5.0..5.0), rng.random_range(-3.0..3.0), rng.random_range(-5.0..5.0));
+        let mut dir = Vector3::zeros();
+        dir[axis] = 1.0;
+        let half = rng.random_range(1.0..2.0);
+        let (a, b) = (camera_from_world * (centre - dir * half), camera_from_world * (centre + dir * half));
+        if a.z < NEAR_M && b.z < NEAR_M {
+            continue;
+        }
+        let (Some(pa), Some(pb)) = (camera.project(&a.map(|v| v)), camera.project(&b)) else {
+            // Clip to the near plane by sampling; skip lines with an end point not imaged.
+            continue;
+        };
+        let samples = ((pb - pa).norm() * 2.0).clamp(2.0, 20_000.0) as usize;
+        let mut any = false;
+        for s in 0..=samples {
+            let t = s as f64 / samples as f64;
+            let Some(px) = camera.project(&(a + (b - a) * t)) else { continue };
+            let (x, y) = (px.x.round() as i64, px.y.round() as i64);
+            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                let (xx, yy) = (x + dx, y + dy);
+                if xx >= 0 && yy >= 0 && (xx as usize) < width && (yy as usize) < height {
+                    img[yy as usize * width + xx as usize] = INK;
+                    any = true;
+                }
+            }
+        }
+        drawn += usize::from(any);
+    }
+    img
 }
 
 #[cfg(test)]
@@ -206,7 +298,9 @@ mod tests {
     #[test]
     fn noiseless_fields_are_unit_and_consistent_with_the_camera() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        for kind in [FieldCameraKind::Pinhole, FieldCameraKind::SimpleRadial, FieldCameraKind::Division, FieldCameraKind::Ucm] {
+        for kind in
+            [FieldCameraKind::Pinhole, FieldCameraKind::SimpleRadial, FieldCameraKind::Division, FieldCameraKind::Ucm]
+        {
             let sc = random_scene(kind, 2, 640, 480, &mut rng);
             let f = sc.fields(80, 60, &FieldNoise::none(), &mut rng);
             assert_eq!(f.len(), 2);
@@ -221,5 +315,17 @@ mod tests {
                 assert!(((u[0] * u[0] + u[1] * u[1]).sqrt() - 1.0).abs() < 1e-5);
             }
         }
+    }
+
+    #[test]
+    fn rotation_maps_world_up_to_the_camera_up_and_renders_lines() {
+        let r = camera_from_world(0.2, -0.3, 1.0);
+        assert!((r * Vector3::new(0.0, -1.0, 0.0) - up_from_roll_pitch(0.2, -0.3)).norm() < 1e-12);
+        let cam: Camera = Pinhole { fx: 400.0, fy: 400.0, cx: 159.5, cy: 119.5 }.into();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let img = render_manhattan(&cam, &r, 320, 240, 30, &mut rng);
+        let ink = img.iter().filter(|&&v| v < 100).count();
+        // 30 lines of 2-px strokes cover a few percent of the image.
+        assert!(ink > 1000 && ink < 320 * 240 / 3, "{ink} ink pixels");
     }
 }

@@ -17,14 +17,9 @@ use rand_distr::{Distribution, Normal, StandardNormal};
 /// The ground-truth extrinsic of spec A.8: `Rot(2, -1.5, 3 deg about x, y, z) * R0` with
 /// `R0` the LiDAR (x fwd, z up) to camera (z fwd, y down) axis permutation, t = (5, -12, 8) cm.
 pub fn default_camera_from_lidar() -> Isometry3<f64> {
-    let r0 = Rotation3::from_matrix_unchecked(Matrix3::new(
-        0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0,
-    ));
+    let r0 = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0));
     let d = Rotation3::from_euler_angles(2f64.to_radians(), -1.5f64.to_radians(), 3f64.to_radians());
-    Isometry3::from_parts(
-        Translation3::new(0.05, -0.12, 0.08),
-        UnitQuaternion::from_rotation_matrix(&(d * r0)),
-    )
+    Isometry3::from_parts(Translation3::new(0.05, -0.12, 0.08), UnitQuaternion::from_rotation_matrix(&(d * r0)))
 }
 
 /// Ball centres in the camera frame for `n` scenes: depth uniform in `depth_m`, off-axis angle
@@ -167,56 +162,46 @@ pub fn render_balls<R: Rng + ?Sized>(
 ) -> RenderedImage {
     let (w, h) = (cfg.width, cfg.height);
     let light = cfg.light_dir_cam.normalize();
-    let centers_px: Vec<Option<Vector2<f64>>> =
-        balls.iter().map(|b| camera.project(&b.center_cam)).collect();
+    let centers_px: Vec<Option<Vector2<f64>>> = balls.iter().map(|b| camera.project(&b.center_cam)).collect();
     let pin = camera.pinhole();
     let f = 0.5 * (pin.fx + pin.fy);
     // Apparent radius of the first ball for the damage geometry.
-    let rho0 = balls
-        .first()
-        .map(|b| f * (b.radius_m / b.center_cam.norm()).asin().tan())
-        .unwrap_or(0.0);
+    let rho0 = balls.first().map(|b| f * (b.radius_m / b.center_cam.norm()).asin().tan()).unwrap_or(0.0);
     let shade = |u: f64, v: f64| -> [f64; 3] {
         let bg = background(u, v);
-        if let Some(p) = &cfg.pole {
-            if (u - p.u_px).abs() <= p.half_width_px {
-                return p.rgb.map(|c| c as f64);
-            }
+        if let Some(p) = &cfg.pole
+            && (u - p.u_px).abs() <= p.half_width_px
+        {
+            return p.rgb.map(|c| c as f64);
         }
         let Some(d) = camera.lift(&Vector2::new(u, v)) else {
             return bg;
         };
         let mut best: Option<(f64, usize)> = None;
         for (i, b) in balls.iter().enumerate() {
-            if let Some(t) = ray_sphere(&d, &b.center_cam, b.radius_m) {
-                if best.is_none_or(|(bt, _)| t < bt) {
-                    best = Some((t, i));
-                }
+            if let Some(t) = ray_sphere(&d, &b.center_cam, b.radius_m)
+                && best.is_none_or(|(bt, _)| t < bt)
+            {
+                best = Some((t, i));
             }
         }
         let Some((t, i)) = best else {
             return bg;
         };
-        if i == 0 {
-            if let (Some(dmg), Some(c)) = (&cfg.damage, centers_px[0]) {
-                let off = Vector2::new(u, v) - c;
-                match dmg {
-                    Damage::Chord {
-                        direction_rad,
-                        depth_fraction,
-                    } => {
-                        let n = Vector2::new(direction_rad.cos(), direction_rad.sin());
-                        if off.dot(&n) > rho0 * (1.0 - depth_fraction) {
-                            return bg;
-                        }
+        if i == 0
+            && let (Some(dmg), Some(c)) = (&cfg.damage, centers_px[0])
+        {
+            let off = Vector2::new(u, v) - c;
+            match dmg {
+                Damage::Chord { direction_rad, depth_fraction } => {
+                    let n = Vector2::new(direction_rad.cos(), direction_rad.sin());
+                    if off.dot(&n) > rho0 * (1.0 - depth_fraction) {
+                        return bg;
                     }
-                    Damage::Patch {
-                        offset,
-                        radius_fraction,
-                    } => {
-                        if (off / rho0 - offset).norm() < *radius_fraction {
-                            return [20.0, 20.0, 20.0];
-                        }
+                }
+                Damage::Patch { offset, radius_fraction } => {
+                    if (off / rho0 - offset).norm() < *radius_fraction {
+                        return [20.0, 20.0, 20.0];
                     }
                 }
             }
@@ -228,10 +213,10 @@ pub fn render_balls<R: Rng + ?Sized>(
     };
     // Pixels whose bearing is within a margin of a contour are supersampled.
     let near_contour = |u: f64, v: f64| -> bool {
-        if let Some(p) = &cfg.pole {
-            if ((u - p.u_px).abs() - p.half_width_px).abs() < 1.5 {
-                return true;
-            }
+        if let Some(p) = &cfg.pole
+            && ((u - p.u_px).abs() - p.half_width_px).abs() < 1.5
+        {
+            return true;
         }
         let Some(d) = camera.lift(&Vector2::new(u, v)) else {
             return false;
@@ -278,12 +263,7 @@ pub fn render_balls<R: Rng + ?Sized>(
             rgb.push((c + n).round().clamp(0.0, 255.0) as u8);
         }
     }
-    RenderedImage {
-        width: w,
-        height: h,
-        rgb,
-        centers_px,
-    }
+    RenderedImage { width: w, height: h, rgb, centers_px }
 }
 
 fn blur_rgb(img: &[[f64; 3]], w: usize, h: usize, sigma: f64) -> Vec<[f64; 3]> {
@@ -291,9 +271,7 @@ fn blur_rgb(img: &[[f64; 3]], w: usize, h: usize, sigma: f64) -> Vec<[f64; 3]> {
         return img.to_vec();
     }
     let rad = (3.0 * sigma).ceil() as isize;
-    let mut k: Vec<f64> = (-rad..=rad)
-        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
-        .collect();
+    let mut k: Vec<f64> = (-rad..=rad).map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp()).collect();
     let s: f64 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= s);
     let clampi = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
@@ -363,19 +341,13 @@ pub enum BeamModel {
 impl BeamModel {
     /// OS1-like spinning LiDAR with `beams` beams over +-22.5 degrees, 1024 columns.
     pub fn spinning(beams: usize) -> Self {
-        BeamModel::Spinning {
-            beams,
-            v_fov_deg: (-22.5, 22.5),
-            columns: 1024,
-        }
+        BeamModel::Spinning { beams, v_fov_deg: (-22.5, 22.5), columns: 1024 }
     }
 
     fn channels(&self) -> usize {
         match self {
             BeamModel::Spinning { beams, .. } => *beams,
-            BeamModel::SolidState { v_fov_deg, step_deg, .. } => {
-                (v_fov_deg / step_deg).floor() as usize + 1
-            }
+            BeamModel::SolidState { v_fov_deg, step_deg, .. } => (v_fov_deg / step_deg).floor() as usize + 1,
             BeamModel::Rosette { channels, .. } => (*channels).max(1),
         }
     }
@@ -445,21 +417,17 @@ impl LidarWorld {
         if let Some(g) = ground_depth_m {
             planes.push((Vector3::new(0.0, 0.0, 1.0), -g));
         }
-        Self {
-            balls: vec![(center, radius_m)],
-            planes,
-            max_range_m: 30.0,
-        }
+        Self { balls: vec![(center, radius_m)], planes, max_range_m: 30.0 }
     }
 
     /// Nearest hit along unit direction `d`: range and, for a ball hit, its index.
     fn cast(&self, d: &Vector3<f64>) -> Option<(f64, Option<usize>)> {
         let mut best: Option<(f64, Option<usize>)> = None;
         for (i, (c, r)) in self.balls.iter().enumerate() {
-            if let Some(t) = ray_sphere(d, c, *r) {
-                if best.is_none_or(|(bt, _)| t < bt) {
-                    best = Some((t, Some(i)));
-                }
+            if let Some(t) = ray_sphere(d, c, *r)
+                && best.is_none_or(|(bt, _)| t < bt)
+            {
+                best = Some((t, Some(i)));
             }
         }
         for (n, off) in &self.planes {
@@ -526,12 +494,7 @@ impl LidarSensor {
         };
         let beam_elevation_err = g(errors.beam_elevation_sigma_rad);
         let beam_range_bias = g(errors.beam_range_bias_sigma_m);
-        Self {
-            model,
-            errors,
-            beam_elevation_err,
-            beam_range_bias,
-        }
+        Self { model, errors, beam_elevation_err, beam_range_bias }
     }
 
     /// Rays of sweep `sweep_index`: (nominal direction, beam, ray id), restricted to
@@ -539,17 +502,12 @@ impl LidarSensor {
     fn rays(&self, sweep_index: usize, az_window: Option<(f64, f64)>) -> Vec<(f64, f64, usize, u32)> {
         let in_win = |az: f64| {
             az_window.is_none_or(|(c, hw)| {
-                ((az - c + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs()
-                    <= hw
+                ((az - c + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs() <= hw
             })
         };
         let mut out = Vec::new();
         match &self.model {
-            BeamModel::Spinning {
-                beams,
-                v_fov_deg,
-                columns,
-            } => {
+            BeamModel::Spinning { beams, v_fov_deg, columns } => {
                 for b in 0..*beams {
                     let el = if *beams > 1 {
                         v_fov_deg.0 + (v_fov_deg.1 - v_fov_deg.0) * b as f64 / (*beams - 1) as f64
@@ -565,11 +523,7 @@ impl LidarSensor {
                     }
                 }
             }
-            BeamModel::SolidState {
-                h_fov_deg,
-                v_fov_deg,
-                step_deg,
-            } => {
+            BeamModel::SolidState { h_fov_deg, v_fov_deg, step_deg } => {
                 let nh = (h_fov_deg / step_deg).floor() as usize + 1;
                 let nv = (v_fov_deg / step_deg).floor() as usize + 1;
                 for row in 0..nv {
@@ -582,11 +536,7 @@ impl LidarSensor {
                     }
                 }
             }
-            BeamModel::Rosette {
-                points_per_sweep,
-                v_fov_deg,
-                channels,
-            } => {
+            BeamModel::Rosette { points_per_sweep, v_fov_deg, channels } => {
                 let (w1, w2) = (2.0 * std::f64::consts::PI * 10.0, 2.0 * std::f64::consts::PI * 1371.7);
                 let mid = 0.5 * (v_fov_deg.0 + v_fov_deg.1);
                 let amp = 0.5 * (v_fov_deg.1 - v_fov_deg.0);
@@ -594,7 +544,8 @@ impl LidarSensor {
                 for i in 0..*points_per_sweep {
                     let k = sweep_index * points_per_sweep + i;
                     let t = k as f64 * dt;
-                    let az = ((w1 * t + 0.37 * (t * 3.1).sin()).rem_euclid(std::f64::consts::TAU)) - std::f64::consts::PI;
+                    let az =
+                        ((w1 * t + 0.37 * (t * 3.1).sin()).rem_euclid(std::f64::consts::TAU)) - std::f64::consts::PI;
                     let el = (mid + amp * (w2 * t).sin()).to_radians();
                     if in_win(az) {
                         out.push((az, el, k % channels.max(&1), k as u32));
@@ -627,10 +578,10 @@ impl LidarSensor {
                 let (c, r) = world.balls[bi];
                 let n = (truedir * t - c) / r;
                 let cos_inc = -n.dot(&truedir);
-                if let Some(max) = e.dropout_incidence_deg {
-                    if cos_inc < max.to_radians().cos() {
-                        continue;
-                    }
+                if let Some(max) = e.dropout_incidence_deg
+                    && cos_inc < max.to_radians().cos()
+                {
+                    continue;
                 }
             }
             // Limb mixed pixels: the footprint straddles the ball's silhouette.
@@ -694,11 +645,7 @@ mod tests {
             ambient: 1.0,
             ..ImageRenderConfig::default()
         };
-        let ball = Ball {
-            center_cam: Vector3::new(0.0, 0.0, 3.0),
-            radius_m: 0.1,
-            rgb: [230, 120, 30],
-        };
+        let ball = Ball { center_cam: Vector3::new(0.0, 0.0, 3.0), radius_m: 0.1, rgb: [230, 120, 30] };
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let im = render_balls(&cam, &[ball], &cfg, &mut rng);
         let i = (48 * 128 + 64) * 3;
@@ -714,11 +661,7 @@ mod tests {
         let world = LidarWorld::ball(c, 0.1, Some(1.5));
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let sw = s.sweep(&world, 0, Some(window_around(&c, 0.1, 0.05)), &mut rng);
-        let on: Vec<_> = sw
-            .points
-            .iter()
-            .filter(|p| ((*p - c).norm() - 0.1).abs() < 1e-9)
-            .collect();
+        let on: Vec<_> = sw.points.iter().filter(|p| ((*p - c).norm() - 0.1).abs() < 1e-9).collect();
         assert!(on.len() > 10, "{}", on.len());
     }
 }

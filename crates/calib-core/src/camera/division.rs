@@ -21,10 +21,7 @@ const NAMES: &[&str] = &["fx", "fy", "cx", "cy", "lambda"];
 impl Division {
     /// Validated constructor.
     pub fn new(k_matrix: Pinhole, lambda: f64) -> Result<Self, CameraError> {
-        let mut s = Self {
-            k_matrix,
-            lambda: 0.0,
-        };
+        let mut s = Self { k_matrix, lambda: 0.0 };
         s.set_params(&[k_matrix.fx, k_matrix.fy, k_matrix.cx, k_matrix.cy, lambda])?;
         Ok(s)
     }
@@ -32,8 +29,7 @@ impl Division {
     /// The (non-unit) ray `(m_d, 1 + λ|m_d|²)` of normalised distorted coordinates.
     pub fn ray_of_normalised(&self, md: &Vector2<f64>) -> Option<Vector3<f64>> {
         let r2 = md.norm_squared();
-        (r2.is_finite() && 1.0 - self.lambda * r2 > 0.0)
-            .then(|| Vector3::new(md.x, md.y, 1.0 + self.lambda * r2))
+        (r2.is_finite() && 1.0 - self.lambda * r2 > 0.0).then(|| Vector3::new(md.x, md.y, 1.0 + self.lambda * r2))
     }
 
     fn denominator(&self, p: &Vector3<f64>) -> Option<(f64, f64)> {

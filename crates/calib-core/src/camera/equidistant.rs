@@ -6,8 +6,7 @@ use std::f64::consts::PI;
 use nalgebra::{Matrix2x3, Vector2, Vector3};
 
 use super::{
-    CameraError, CameraModel, LIFT_MAX_ITERATIONS, LIFT_TOLERANCE, Pinhole, ProjectionJacobians,
-    finish_jacobians,
+    CameraError, CameraModel, LIFT_MAX_ITERATIONS, LIFT_TOLERANCE, Pinhole, ProjectionJacobians, finish_jacobians,
 };
 
 /// Equidistant fisheye. Points are imaged while `dθ_d/dθ > 0` and `θ < π`.
@@ -27,11 +26,7 @@ const ON_AXIS: f64 = 1e-10;
 impl Equidistant {
     /// Validated constructor.
     pub fn new(k_matrix: Pinhole, d: [f64; 4]) -> Result<Self, CameraError> {
-        let mut s = Self {
-            k_matrix,
-            d: [0.0; 4],
-            theta_max: PI,
-        };
+        let mut s = Self { k_matrix, d: [0.0; 4], theta_max: PI };
         let mut p = k_matrix.params_vec();
         p.extend_from_slice(&d);
         s.set_params(&p)?;
@@ -57,11 +52,7 @@ impl Equidistant {
                 let (mut lo, mut hi) = (t, next);
                 for _ in 0..60 {
                     let mid = 0.5 * (lo + hi);
-                    if self.theta_d(mid).1 > 0.0 {
-                        lo = mid
-                    } else {
-                        hi = mid
-                    }
+                    if self.theta_d(mid).1 > 0.0 { lo = mid } else { hi = mid }
                 }
                 return lo;
             }
@@ -92,11 +83,7 @@ impl CameraModel for Equidistant {
         if !(dtd > 0.0 && theta < self.theta_max) {
             return None;
         }
-        let md = if r < ON_AXIS * n {
-            Vector2::new(p.x, p.y) / p.z
-        } else {
-            Vector2::new(p.x, p.y) * (td / r)
-        };
+        let md = if r < ON_AXIS * n { Vector2::new(p.x, p.y) / p.z } else { Vector2::new(p.x, p.y) * (td / r) };
         Some(self.k_matrix.to_pixel(&md))
     }
 
@@ -140,11 +127,7 @@ impl CameraModel for Equidistant {
         let (md, dmd, scale_k) = if r < ON_AXIS * n2.sqrt() {
             // On axis θ_d/r → 1/Z and the coefficient derivatives vanish to first order.
             let iz = 1.0 / p.z;
-            (
-                xy * iz,
-                Matrix2x3::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz),
-                Vector2::zeros(),
-            )
+            (xy * iz, Matrix2x3::new(iz, 0.0, -p.x * iz * iz, 0.0, iz, -p.y * iz * iz), Vector2::zeros())
         } else {
             let a = td / r;
             // dθ/dX = (Z x / (r n²), Z y / (r n²), −r / n²)

@@ -29,22 +29,14 @@ pub fn field_at<C: CameraModel + ?Sized>(
     let j = camera.project_with_jacobians(&b)?;
     let v = j.d_point * up_in_camera;
     let n = v.norm();
-    (n > 1e-9).then(|| FieldSample {
-        up: v / n,
-        latitude: b.dot(up_in_camera).clamp(-1.0, 1.0).asin(),
-        up_norm: n,
-    })
+    (n > 1e-9).then(|| FieldSample { up: v / n, latitude: b.dot(up_in_camera).clamp(-1.0, 1.0).asin(), up_norm: n })
 }
 
 /// Unit up direction in the optical frame of roll and pitch (GeoCalib / PerspectiveFields
 /// convention: `R = R_z(roll)·R_x(pitch)·R_y(yaw)`, world y down):
 /// `u = (−sin r cos p, −cos r cos p, sin p)`. Positive pitch looks up.
 pub fn up_from_roll_pitch(roll: f64, pitch: f64) -> Vector3<f64> {
-    Vector3::new(
-        -roll.sin() * pitch.cos(),
-        -roll.cos() * pitch.cos(),
-        pitch.sin(),
-    )
+    Vector3::new(-roll.sin() * pitch.cos(), -roll.cos() * pitch.cos(), pitch.sin())
 }
 
 /// Inverse of [`up_from_roll_pitch`]: `(roll, pitch)` in radians of a unit up direction.

@@ -3,8 +3,8 @@
 use nalgebra::{Vector2, Vector3};
 
 use super::{
-    CameraError, CameraModel, Division, Equidistant, Pinhole, PlumbBob, ProjectionJacobians,
-    RationalPolynomial, SimpleRadial, Ucm,
+    CameraError, CameraModel, Division, Equidistant, Pinhole, PlumbBob, ProjectionJacobians, RationalPolynomial,
+    SimpleRadial, Ucm,
 };
 
 /// Any camera model of this module.
@@ -89,11 +89,7 @@ fn pad<const N: usize>(
     min: usize,
 ) -> Result<[f64; N], CameraError> {
     if d.len() < min || d.len() > N {
-        return Err(CameraError::DistortionCount {
-            model,
-            expected,
-            got: d.len(),
-        });
+        return Err(CameraError::DistortionCount { model, expected, got: d.len() });
     }
     let mut out = [0.0; N];
     out[..d.len()].copy_from_slice(d);
@@ -122,29 +118,16 @@ impl Camera {
             return Err(CameraError::BadImageSize { width, height });
         }
         if !k.iter().all(|v| v.is_finite()) {
-            return Err(CameraError::BadK {
-                why: "non-finite entry",
-                k: *k,
-            });
+            return Err(CameraError::BadK { why: "non-finite entry", k: *k });
         }
         if k[1].abs() > 1e-9 * k[0].abs().max(1.0) {
-            return Err(CameraError::BadK {
-                why: "non-zero skew K[0][1] is not supported",
-                k: *k,
-            });
+            return Err(CameraError::BadK { why: "non-zero skew K[0][1] is not supported", k: *k });
         }
         if k[3] != 0.0 || k[6] != 0.0 || k[7] != 0.0 || (k[8] - 1.0).abs() > 1e-12 {
-            return Err(CameraError::BadK {
-                why: "K must be [[fx,0,cx],[0,fy,cy],[0,0,1]]",
-                k: *k,
-            });
+            return Err(CameraError::BadK { why: "K must be [[fx,0,cx],[0,fy,cy],[0,0,1]]", k: *k });
         }
         if let Some(&value) = d.iter().find(|v| !v.is_finite()) {
-            return Err(CameraError::InvalidParam {
-                name: "d",
-                value,
-                why: "non-finite distortion coefficient",
-            });
+            return Err(CameraError::InvalidParam { name: "d", value, why: "non-finite distortion coefficient" });
         }
         let pin = Pinhole::new(k[0], k[4], k[2], k[5])?;
         Ok(match model {
@@ -163,9 +146,7 @@ impl Camera {
                     }
                 })?,
             )?),
-            "equidistant" => {
-                Camera::Equidistant(Equidistant::new(pin, pad("equidistant", "4", d, 4)?)?)
-            }
+            "equidistant" => Camera::Equidistant(Equidistant::new(pin, pad("equidistant", "4", d, 4)?)?),
             "pinhole" | "" => {
                 if d.iter().any(|&v| v != 0.0) {
                     return Err(CameraError::DistortionCount {
@@ -176,9 +157,7 @@ impl Camera {
                 }
                 Camera::Pinhole(pin)
             }
-            "simple_radial" => {
-                Camera::SimpleRadial(SimpleRadial::new(pin, one("simple_radial", d)?)?)
-            }
+            "simple_radial" => Camera::SimpleRadial(SimpleRadial::new(pin, one("simple_radial", d)?)?),
             "division" => Camera::Division(Division::new(pin, one("division", d)?)?),
             "ucm" => Camera::Ucm(Ucm::new(pin, one("ucm", d)?)?),
             other => return Err(CameraError::UnknownModel(other.to_string())),
@@ -198,13 +177,7 @@ impl Camera {
             Camera::RationalPolynomial(m) => ("rational_polynomial", m.d().to_vec()),
             Camera::Equidistant(m) => ("equidistant", m.d().to_vec()),
         };
-        CameraInfoParts {
-            distortion_model: distortion_model.to_string(),
-            width,
-            height,
-            k,
-            d,
-        }
+        CameraInfoParts { distortion_model: distortion_model.to_string(), width, height, k, d }
     }
 }
 
@@ -217,12 +190,4 @@ macro_rules! from_model {
         }
     )*};
 }
-from_model!(
-    Pinhole,
-    SimpleRadial,
-    Division,
-    Ucm,
-    PlumbBob,
-    RationalPolynomial,
-    Equidistant
-);
+from_model!(Pinhole, SimpleRadial, Division, Ucm, PlumbBob, RationalPolynomial, Equidistant);

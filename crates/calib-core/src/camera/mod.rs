@@ -137,19 +137,11 @@ pub(crate) fn check_params(
     params: &[f64],
 ) -> Result<(), CameraError> {
     if params.len() != names.len() {
-        return Err(CameraError::ParamCount {
-            model,
-            expected: names.len(),
-            got: params.len(),
-        });
+        return Err(CameraError::ParamCount { model, expected: names.len(), got: params.len() });
     }
     for (name, &value) in names.iter().zip(params) {
         if !value.is_finite() {
-            return Err(CameraError::InvalidParam {
-                name,
-                value,
-                why: "not finite",
-            });
+            return Err(CameraError::InvalidParam { name, value, why: "not finite" });
         }
     }
     Pinhole::new(params[0], params[1], params[2], params[3]).map(|_| ())
@@ -172,11 +164,7 @@ pub(crate) fn finish_jacobians(
     for (j, col) in dmd_ddist.iter().enumerate() {
         d_params.set_column(4 + j, &(f * col));
     }
-    ProjectionJacobians {
-        pixel: k.to_pixel(&md),
-        d_point: f * dmd_dx,
-        d_params,
-    }
+    ProjectionJacobians { pixel: k.to_pixel(&md), d_point: f * dmd_dx, d_params }
 }
 
 /// d (X_xy / Z) / d X for Z != 0.

@@ -13,8 +13,8 @@
 use nalgebra::{Matrix2, Vector2, Vector3};
 
 use super::{
-    CameraError, CameraModel, LIFT_MAX_ITERATIONS, LIFT_TOLERANCE, Pinhole, ProjectionJacobians,
-    bearing_of_normalised, finish_jacobians, perspective_division_jacobian,
+    CameraError, CameraModel, LIFT_MAX_ITERATIONS, LIFT_TOLERANCE, Pinhole, ProjectionJacobians, bearing_of_normalised,
+    finish_jacobians, perspective_division_jacobian,
 };
 
 /// Coefficients in ROS `d` order of the rational polynomial model.
@@ -159,23 +159,12 @@ fn undistort(c: &Coeffs, r_fold: f64, md: &Vector2<f64>) -> Option<Vector2<f64>>
     None
 }
 
-fn jacobians_opencv(
-    k: &Pinhole,
-    c: &Coeffs,
-    r_fold: f64,
-    p: &Vector3<f64>,
-    n: usize,
-) -> Option<ProjectionJacobians> {
+fn jacobians_opencv(k: &Pinhole, c: &Coeffs, r_fold: f64, p: &Vector3<f64>, n: usize) -> Option<ProjectionJacobians> {
     project_opencv(k, c, r_fold, p)?;
     let m = Vector2::new(p.x / p.z, p.y / p.z);
     let d = distort(&m, c)?;
     let cj = coeff_jacobian(&m, c);
-    Some(finish_jacobians(
-        k,
-        d.md,
-        d.d * perspective_division_jacobian(p),
-        &cj[..n],
-    ))
+    Some(finish_jacobians(k, d.md, d.d * perspective_division_jacobian(p), &cj[..n]))
 }
 
 macro_rules! opencv_model {
@@ -194,11 +183,7 @@ macro_rules! opencv_model {
 
             /// Validated constructor; `d` in ROS order.
             pub fn new(k_matrix: Pinhole, d: [f64; $n]) -> Result<Self, CameraError> {
-                let mut s = Self {
-                    k_matrix,
-                    d: [0.0; $n],
-                    r_fold: f64::INFINITY,
-                };
+                let mut s = Self { k_matrix, d: [0.0; $n], r_fold: f64::INFINITY };
                 let mut p = k_matrix.params_vec();
                 p.extend_from_slice(&d);
                 s.set_params(&p)?;
@@ -282,8 +267,6 @@ opencv_model!(
     RationalPolynomial,
     "rational_polynomial",
     8,
-    &[
-        "fx", "fy", "cx", "cy", "k1", "k2", "t1", "t2", "k3", "k4", "k5", "k6"
-    ],
+    &["fx", "fy", "cx", "cy", "k1", "k2", "t1", "t2", "k3", "k4", "k5", "k6"],
     "ROS `rational_polynomial` (OpenCV 8-coefficient): `d = [k1, k2, t1, t2, k3, k4, k5, k6]`."
 );

@@ -26,20 +26,12 @@ impl Pinhole {
     pub fn new(fx: f64, fy: f64, cx: f64, cy: f64) -> Result<Self, CameraError> {
         for (name, value) in [("fx", fx), ("fy", fy)] {
             if !(value.is_finite() && value > 0.0) {
-                return Err(CameraError::InvalidParam {
-                    name,
-                    value,
-                    why: "focal length must be finite and > 0",
-                });
+                return Err(CameraError::InvalidParam { name, value, why: "focal length must be finite and > 0" });
             }
         }
         for (name, value) in [("cx", cx), ("cy", cy)] {
             if !value.is_finite() {
-                return Err(CameraError::InvalidParam {
-                    name,
-                    value,
-                    why: "not finite",
-                });
+                return Err(CameraError::InvalidParam { name, value, why: "not finite" });
             }
         }
         Ok(Self { fx, fy, cx, cy })
@@ -68,26 +60,18 @@ impl Pinhole {
 
 impl CameraModel for Pinhole {
     fn project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
-        (p.z > 0.0 && p.iter().all(|v| v.is_finite()))
-            .then(|| self.to_pixel(&Vector2::new(p.x / p.z, p.y / p.z)))
+        (p.z > 0.0 && p.iter().all(|v| v.is_finite())).then(|| self.to_pixel(&Vector2::new(p.x / p.z, p.y / p.z)))
     }
 
     fn lift(&self, px: &Vector2<f64>) -> Option<Vector3<f64>> {
         let m = self.to_normalised(px);
-        m.iter()
-            .all(|v| v.is_finite())
-            .then(|| bearing_of_normalised(&m))
+        m.iter().all(|v| v.is_finite()).then(|| bearing_of_normalised(&m))
     }
 
     fn project_with_jacobians(&self, p: &Vector3<f64>) -> Option<ProjectionJacobians> {
         self.project(p)?;
         let m = Vector2::new(p.x / p.z, p.y / p.z);
-        Some(finish_jacobians(
-            self,
-            m,
-            perspective_division_jacobian(p),
-            &[],
-        ))
+        Some(finish_jacobians(self, m, perspective_division_jacobian(p), &[]))
     }
 
     fn model_name(&self) -> &'static str {

@@ -2,8 +2,8 @@
 use nalgebra::{Matrix2, Vector2, Vector3};
 
 use super::{
-    CameraError, CameraModel, LIFT_MAX_ITERATIONS, LIFT_TOLERANCE, Pinhole, ProjectionJacobians,
-    bearing_of_normalised, finish_jacobians, perspective_division_jacobian,
+    CameraError, CameraModel, LIFT_MAX_ITERATIONS, LIFT_TOLERANCE, Pinhole, ProjectionJacobians, bearing_of_normalised,
+    finish_jacobians, perspective_division_jacobian,
 };
 
 /// Simple radial camera (GeoCalib / COLMAP "simple radial" with two focal lengths).
@@ -30,11 +30,7 @@ impl SimpleRadial {
 
     /// Largest undistorted radius² inside the monotone domain (infinite for `k >= 0`).
     pub fn max_radius2(&self) -> f64 {
-        if self.k < 0.0 {
-            1.0 / (-3.0 * self.k)
-        } else {
-            f64::INFINITY
-        }
+        if self.k < 0.0 { 1.0 / (-3.0 * self.k) } else { f64::INFINITY }
     }
 
     /// Undistorted normalised coordinates of distorted ones (Newton on the radius).
@@ -85,12 +81,7 @@ impl CameraModel for SimpleRadial {
         let r2 = m.norm_squared();
         let md = m * (1.0 + self.k * r2);
         let d = Matrix2::identity() * (1.0 + self.k * r2) + m * m.transpose() * (2.0 * self.k);
-        Some(finish_jacobians(
-            &self.k_matrix,
-            md,
-            d * perspective_division_jacobian(p),
-            &[m * r2],
-        ))
+        Some(finish_jacobians(&self.k_matrix, md, d * perspective_division_jacobian(p), &[m * r2]))
     }
 
     fn model_name(&self) -> &'static str {

@@ -22,15 +22,9 @@ fn cameras() -> Vec<Camera> {
         Division::new(pin(500.0), -0.3).unwrap().into(),
         Ucm::new(pin(500.0), 0.8).unwrap().into(),
         Ucm::new(pin(400.0), 1.3).unwrap().into(),
-        PlumbBob::new(pin(500.0), [-0.28, 0.07, 1e-3, -5e-4, 0.01])
-            .unwrap()
-            .into(),
-        RationalPolynomial::new(pin(500.0), [0.5, -0.1, 1e-3, 1e-3, 0.01, 0.8, 0.05, 0.02])
-            .unwrap()
-            .into(),
-        Equidistant::new(pin(250.0), [-0.01, 0.02, -0.005, 0.001])
-            .unwrap()
-            .into(),
+        PlumbBob::new(pin(500.0), [-0.28, 0.07, 1e-3, -5e-4, 0.01]).unwrap().into(),
+        RationalPolynomial::new(pin(500.0), [0.5, -0.1, 1e-3, 1e-3, 0.01, 0.8, 0.05, 0.02]).unwrap().into(),
+        Equidistant::new(pin(250.0), [-0.01, 0.02, -0.005, 0.001]).unwrap().into(),
     ]
 }
 
@@ -53,22 +47,12 @@ fn image_grid(step: f64) -> Vec<Vector2<f64>> {
 fn lift_then_project_is_identity_over_the_image() {
     for cam in cameras() {
         for px in image_grid(16.0) {
-            let b = cam
-                .lift(&px)
-                .unwrap_or_else(|| panic!("{} lift failed at {px:?}", cam.model_name()));
-            assert!(
-                (b.norm() - 1.0).abs() < 1e-12,
-                "{} bearing not unit",
-                cam.model_name()
-            );
+            let b = cam.lift(&px).unwrap_or_else(|| panic!("{} lift failed at {px:?}", cam.model_name()));
+            assert!((b.norm() - 1.0).abs() < 1e-12, "{} bearing not unit", cam.model_name());
             // Scale the bearing: projection must not depend on the depth.
             let back = cam.project(&(b * 3.7)).unwrap();
             // Lift converges to 1e-12 in normalised units, i.e. ~1e-9 px.
-            assert!(
-                (back - px).norm() < 1e-6,
-                "{} {px:?} -> {back:?}",
-                cam.model_name()
-            );
+            assert!((back - px).norm() < 1e-6, "{} {px:?} -> {back:?}", cam.model_name());
         }
     }
 }
@@ -79,11 +63,7 @@ fn project_then_lift_is_identity_for_points_in_view() {
     for cam in cameras() {
         let mut n = 0;
         while n < 200 {
-            let p = Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(0.3..2.0),
-            );
+            let p = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(0.3..2.0));
             let Some(px) = cam.project(&p) else { continue };
             if !(0.0..W).contains(&px.x) || !(0.0..H).contains(&px.y) {
                 continue;
@@ -109,8 +89,7 @@ fn analytic_jacobians_match_central_differences() {
             for a in 0..3 {
                 let mut dp = Vector3::zeros();
                 dp[a] = h;
-                let num =
-                    (cam.project(&(p + dp)).unwrap() - cam.project(&(p - dp)).unwrap()) / (2.0 * h);
+                let num = (cam.project(&(p + dp)).unwrap() - cam.project(&(p - dp)).unwrap()) / (2.0 * h);
                 let ana = j.d_point.column(a);
                 // Central differences have O(h²) truncation and ~1e-10/h rounding error.
                 assert!(
@@ -147,15 +126,8 @@ fn analytic_jacobians_match_central_differences() {
 #[test]
 fn on_axis_jacobians_are_finite() {
     for cam in cameras() {
-        let j = cam
-            .project_with_jacobians(&Vector3::new(0.0, 0.0, 2.0))
-            .unwrap();
-        assert!(
-            j.d_point
-                .iter()
-                .chain(j.d_params.iter())
-                .all(|v| v.is_finite())
-        );
+        let j = cam.project_with_jacobians(&Vector3::new(0.0, 0.0, 2.0)).unwrap();
+        assert!(j.d_point.iter().chain(j.d_params.iter()).all(|v| v.is_finite()));
         let c = cam.pinhole();
         assert!((j.pixel - Vector2::new(c.cx, c.cy)).norm() < 1e-12);
     }
@@ -169,20 +141,14 @@ fn known_values() {
     // m = (0.25, 0.5), r² = 0.3125.
     let sr = SimpleRadial::new(k, 0.1).unwrap();
     let f = 1.0 + 0.1 * 0.3125;
-    assert!(
-        (sr.project(&p).unwrap() - Vector2::new(320.0 + 125.0 * f, 240.0 + 200.0 * f)).norm()
-            < 1e-12
-    );
+    assert!((sr.project(&p).unwrap() - Vector2::new(320.0 + 125.0 * f, 240.0 + 200.0 * f)).norm() < 1e-12);
     // plumb_bob, hand expansion at m = (0.25, 0.5).
     let pb = PlumbBob::new(k, [0.1, 0.01, 0.001, 0.002, 0.0001]).unwrap();
     let r2: f64 = 0.3125;
     let rad = 1.0 + 0.1 * r2 + 0.01 * r2 * r2 + 0.0001 * r2.powi(3);
     let xd = 0.25 * rad + 2.0 * 0.001 * 0.125 + 0.002 * (r2 + 0.125);
     let yd = 0.5 * rad + 0.001 * (r2 + 0.5) + 2.0 * 0.002 * 0.125;
-    assert!(
-        (pb.project(&p).unwrap() - Vector2::new(320.0 + 500.0 * xd, 240.0 + 400.0 * yd)).norm()
-            < 1e-10
-    );
+    assert!((pb.project(&p).unwrap() - Vector2::new(320.0 + 500.0 * xd, 240.0 + 400.0 * yd)).norm() < 1e-10);
     // Equidistant, 45 degrees off axis with k = 0: r_d = π/4.
     let eq = Equidistant::new(k, [0.0; 4]).unwrap();
     let px = eq.project(&Vector3::new(1.0, 0.0, 1.0)).unwrap();
@@ -220,14 +186,9 @@ fn invalid_domain_gives_none_not_panic() {
 fn camera_info_round_trip() {
     for cam in cameras() {
         let parts = cam.to_camera_info_parts(640, 480);
-        let back = Camera::from_camera_info_parts(
-            &parts.distortion_model,
-            parts.width,
-            parts.height,
-            &parts.k,
-            &parts.d,
-        )
-        .unwrap();
+        let back =
+            Camera::from_camera_info_parts(&parts.distortion_model, parts.width, parts.height, &parts.k, &parts.d)
+                .unwrap();
         if let Camera::Pinhole(_) = cam {
             assert_eq!(back.model_name(), "plumb_bob");
             assert_eq!(back.pinhole(), cam.pinhole());
@@ -241,14 +202,8 @@ fn camera_info_round_trip() {
 fn camera_info_rejects_bad_input() {
     let k = pin(500.0).k_matrix();
     let e = Camera::from_camera_info_parts("plumb_bob", 640, 480, &k, &[0.1, 0.2]);
-    assert!(matches!(
-        e,
-        Err(CameraError::DistortionCount { got: 2, .. })
-    ));
-    assert!(matches!(
-        Camera::from_camera_info_parts("kannala", 640, 480, &k, &[]),
-        Err(CameraError::UnknownModel(_))
-    ));
+    assert!(matches!(e, Err(CameraError::DistortionCount { got: 2, .. })));
+    assert!(matches!(Camera::from_camera_info_parts("kannala", 640, 480, &k, &[]), Err(CameraError::UnknownModel(_))));
     assert!(matches!(
         Camera::from_camera_info_parts("plumb_bob", 0, 480, &k, &[0.0; 5]),
         Err(CameraError::BadImageSize { .. })
@@ -263,18 +218,8 @@ fn camera_info_rejects_bad_input() {
     zero[0] = 0.0;
     assert!(Camera::from_camera_info_parts("plumb_bob", 640, 480, &zero, &[0.0; 5]).is_err());
     assert!(Camera::from_camera_info_parts("ucm", 640, 480, &k, &[-0.1]).is_err());
-    assert!(
-        Camera::from_camera_info_parts("equidistant", 640, 480, &k, &[f64::NAN, 0.0, 0.0, 0.0])
-            .is_err()
-    );
-    let c = Camera::from_camera_info_parts(
-        "rational_polynomial",
-        640,
-        480,
-        &k,
-        &[0.1, 0.0, 0.0, 0.0, 0.0],
-    )
-    .unwrap();
+    assert!(Camera::from_camera_info_parts("equidistant", 640, 480, &k, &[f64::NAN, 0.0, 0.0, 0.0]).is_err());
+    let c = Camera::from_camera_info_parts("rational_polynomial", 640, 480, &k, &[0.1, 0.0, 0.0, 0.0, 0.0]).unwrap();
     assert_eq!(c.params().len(), 12);
     let mut m = c;
     assert!(m.set_params(&[1.0; 3]).is_err());

@@ -26,11 +26,7 @@ impl Ucm {
     }
 
     fn min_cos(&self) -> f64 {
-        if self.xi <= 0.0 {
-            0.0
-        } else {
-            -self.xi.min(1.0 / self.xi)
-        }
+        if self.xi <= 0.0 { 0.0 } else { -self.xi.min(1.0 / self.xi) }
     }
 
     /// Unit bearing of normalised distorted coordinates.
@@ -90,11 +86,7 @@ impl CameraModel for Ucm {
     fn set_params(&mut self, params: &[f64]) -> Result<(), CameraError> {
         super::check_params("ucm", NAMES, params)?;
         if params[4] < 0.0 {
-            return Err(CameraError::InvalidParam {
-                name: "xi",
-                value: params[4],
-                why: "must be >= 0",
-            });
+            return Err(CameraError::InvalidParam { name: "xi", value: params[4], why: "must be >= 0" });
         }
         self.k_matrix = Pinhole::new(params[0], params[1], params[2], params[3])?;
         self.xi = params[4];

@@ -46,10 +46,7 @@ pub fn observations(sc: &Scenario, data: &Data) -> Vec<Observation> {
 /// Rotation (deg) and translation (cm) error of `est` against `truth`.
 pub fn err(est: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
     let d = est.inverse() * truth;
-    (
-        d.rotation.angle().to_degrees(),
-        100.0 * (est.translation.vector - truth.translation.vector).norm(),
-    )
+    (d.rotation.angle().to_degrees(), 100.0 * (est.translation.vector - truth.translation.vector).norm())
 }
 
 /// Rotation error as xyz rotation-vector components (deg) of `truth * est^-1` (vehicle frame).

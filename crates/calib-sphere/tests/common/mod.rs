@@ -1,11 +1,11 @@
 //! Shared helpers of the integration tests: synthetic scenes from calib-synth converted to
 //! calib-sphere inputs.
-#![allow(dead_code)]
+#![allow(clippy::unwrap_used, clippy::expect_used, dead_code)] // shared test helpers: panics are failures; not every test uses every helper
+
 use calib_core::camera::{CameraModel, Pinhole};
 use calib_sphere::{Image, PixelFormat, Sweep};
 use calib_synth::sphere::{
-    Ball, BeamModel, ImageRenderConfig, LidarErrorModel, LidarSensor, LidarWorld, render_balls,
-    to_lidar, window_around,
+    Ball, BeamModel, ImageRenderConfig, LidarErrorModel, LidarSensor, LidarWorld, render_balls, to_lidar, window_around,
 };
 use nalgebra::{Isometry3, Vector3};
 use rand_chacha::ChaCha8Rng;
@@ -33,11 +33,7 @@ pub fn render(
 }
 
 pub fn ball(center_cam: Vector3<f64>) -> Ball {
-    Ball {
-        center_cam,
-        radius_m: RADIUS,
-        rgb: ORANGE,
-    }
+    Ball { center_cam, radius_m: RADIUS, rgb: ORANGE }
 }
 
 /// `sweeps` static sweeps of one ball over a ground plane 1 m below the LiDAR.
@@ -52,10 +48,7 @@ pub fn lidar_sweeps(
     (0..sweeps)
         .map(|k| {
             let s = sensor.sweep(world, k, Some(win), rng);
-            Sweep {
-                points: s.points,
-                ray_ids: Some(s.ray_ids),
-            }
+            Sweep { points: s.points, ray_ids: Some(s.ray_ids) }
         })
         .collect()
 }
