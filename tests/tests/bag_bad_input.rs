@@ -1,6 +1,8 @@
 //! Bad input beyond crates/calib-bag/tests/roundtrip.rs: data that does not match its schema,
 //! every golden message cut short or given absurd lengths, and bags written by rosbags then
 //! truncated or damaged. Each is an error, never a panic or a huge allocation.
+// Test helpers outside #[test] fns: a failed unwrap is a test failure, which is the intent.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::Path;
 
 use arbicalib_tests::{golden_dir, run_peer};
@@ -55,13 +57,12 @@ fn small_pointcloud_on_an_imu_channel_is_a_decode_error() {
     assert!(matches!(r, Err(calib_bag::BagError::Decode { .. })), "{r:?}");
 }
 
-/// BUG (calib-bag): `RawMessage::decode` (crates/calib-bag/src/reader.rs, `impl RawMessage`,
+/// Was a bug (fixed): `RawMessage::decode` (crates/calib-bag/src/reader.rs, `impl RawMessage`,
 /// `crate::cdr::decode(self.data)`) accepts any number of bytes left over after the message, so
 /// a payload longer than the schema's type (here a 100-point PointCloud2, 1.7 kB, on a channel
 /// typed Imu, 300 bytes) "decodes" into an Imu of garbage. Fix: use `cdr::decode_exact` there
 /// (at most 3 bytes of padding; rosbags, rmw and every real bag in bag_real.rs satisfy it).
 #[test]
-#[ignore = "calib-bag bug: RawMessage::decode ignores trailing bytes (see doc comment)"]
 fn large_pointcloud_on_an_imu_channel_is_a_decode_error() {
     let dir = tempfile::tempdir().unwrap();
     let r = decode_first(&mismatched_bag(dir.path(), 100));
@@ -212,15 +213,14 @@ fn rosbags_bags_truncated_or_damaged() {
     }
 }
 
-/// BUG (calib-bag): a zstd chunk whose header claims an uncompressed size just under
+/// Was a bug (fixed): a zstd chunk whose header claims an uncompressed size just under
 /// `MAX_CHUNK_BYTES` (2 GiB) makes the reader allocate and zero that much before zstd fails
 /// (crates/calib-bag/src/reader.rs, `load_chunk`, `grow(&mut f.buf, want)` before
 /// `decompress_to_buffer`). A 100-byte corrupt file costs 2 GiB of RAM. Fix: bound `want` by
 /// the zstd frame's declared content size (`zstd::zstd_safe::get_frame_content_size`) and by
 /// `records_len * 1000` (lz4 already has such a bound), and check before `grow`.
-/// Ignored because it really allocates 2 GiB; run with `--ignored` to see the peak RSS.
+/// The reader now checks the frame's declared size before allocating.
 #[test]
-#[ignore = "calib-bag bug: corrupt zstd chunk size allocates up to 2 GiB (see doc comment)"]
 fn corrupt_zstd_chunk_size_does_not_allocate_gigabytes() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("z.mcap");

@@ -3,6 +3,8 @@
 //! byte rosbags' `serialize_cdr`, our decode of rosbags' bytes (little and big endian) gives the
 //! values back, each RIHS01 constant equals rosbags' `hash_rihs01`, and our schema text has the
 //! fields and constants of rosbags' `generate_msgdef`.
+// Test helpers outside #[test] fns: a failed unwrap is a test failure, which is the intent.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 

@@ -5,6 +5,8 @@
 //!
 //! Needs the venv with rosbags / mcap-ros2-support (`.ci/setup-venv.sh`, or `ARBICALIB_PYTHON`):
 //! without it these tests fail, they do not skip.
+// Test helpers outside #[test] fns: a failed unwrap is a test failure, which is the intent.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::Path;
 
 use arbicalib_tests::{golden_samples, json_diff, run_peer};
@@ -162,29 +164,10 @@ fn rosbags_bags_read_by_calib_bag() {
     }
 }
 
-/// rosbags' other two compression modes for MCAP (CompressionMode.FILE: the whole file
-/// zstd-compressed to `.mcap.zstd`; CompressionMode.MESSAGE: every message's bytes compressed)
-/// are not supported by calib-bag. Until they are, reading them must be an error, never
-/// messages with wrong content.
+/// rosbags' other two compression modes for MCAP: CompressionMode.FILE (the whole file
+/// zstd-compressed to `.mcap.zstd`) and CompressionMode.MESSAGE (every message's bytes
+/// compressed), announced by `compression_mode` in metadata.yaml.
 #[test]
-fn rosbags_file_and_message_compression_are_errors_not_garbage() {
-    let dir = tempfile::tempdir().unwrap();
-    rosbags_bags(dir.path());
-    for label in ["file_zstd", "message_zstd"] {
-        let folder = dir.path().join(label);
-        let r = read_with_calib_bag(&folder);
-        assert!(
-            r.is_err(),
-            "{label}: calib-bag read {} messages from a bag it does not support",
-            r.map(|v| v.len()).unwrap_or(0)
-        );
-    }
-}
-
-/// What the spec asks for: reading every compression mode rosbags writes. Ignored until
-/// calib-bag handles `compression_mode: file` / `message` in metadata.yaml.
-#[test]
-#[ignore = "calib-bag does not yet read rosbags' file / message compression modes"]
 fn rosbags_file_and_message_compression_are_read() {
     let dir = tempfile::tempdir().unwrap();
     let expected = rosbags_bags(dir.path());

@@ -9,6 +9,8 @@
 //!                     log time 47580000000 ..= 108781000000 ns (61.201 s)
 //! The gravity axes (+Y on the husky's imu_link, +Z on the jackal's base_link) are from the
 //! bags' SOURCE.txt.
+// Test helpers outside #[test] fns: a failed unwrap is a test failure, which is the intent.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 

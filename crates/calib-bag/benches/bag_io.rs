@@ -22,7 +22,7 @@ use criterion::{Criterion, Throughput};
 
 const LARGE_MSGS: u32 = 48;
 const LARGE_BYTES: u32 = 1 << 20;
-const IMU_MSGS: u32 = 200_000;
+const IMU_MSGS: u32 = 50_000;
 
 fn header(i: u32, frame: &str) -> Header {
     Header { stamp: Time { sec: i as i32, nanosec: i }, frame_id: frame.into() }

@@ -20,6 +20,10 @@ pub const MAX_CHUNK_BYTES: u64 = 1 << 31;
 /// Largest ratio of uncompressed to compressed size accepted for lz4 chunks (lz4's own bound
 /// is 255; the slack covers frame headers).
 const LZ4_MAX_RATIO: u64 = 256;
+/// Largest ratio accepted for a zstd chunk whose frame does not declare its size.
+const ZSTD_UNDECLARED_MAX_RATIO: u64 = 1024;
+/// Largest decompressed size of one message of a `compression_mode: message` bag.
+const MAX_MESSAGE_BYTES: u64 = 1 << 30;
 
 mod op {
     pub const HEADER: u8 = 0x01;
@@ -92,7 +96,9 @@ pub struct RawMessage<'a> {
 impl<'a> RawMessage<'a> {
     /// Decode the CDR payload into `T` (which may borrow from the payload).
     pub fn decode<T: serde::Deserialize<'a>>(&self) -> Result<T, BagError> {
-        crate::cdr::decode(self.data).map_err(|source| BagError::Decode {
+        // Exact: a payload longer than its type (more than the 3 bytes of padding rmw may add)
+        // means the schema does not match the data.
+        crate::cdr::decode_exact(self.data).map_err(|source| BagError::Decode {
             topic: self.channel.topic.clone(),
             type_name: self.channel.type_name.clone(),
             log_time: self.log_time,
@@ -144,6 +150,10 @@ struct FileCursor {
     pending: Vec<(u16, ChannelInfo)>,
     /// Messages of undefined channels met in the current batch.
     unknown_in_batch: u64,
+    /// Payloads are zstd frames (rosbag2 `compression_mode: message`).
+    message_compressed: bool,
+    /// Decompressed payload of the message last handed out (message compression only).
+    msg_buf: Vec<u8>,
 }
 
 /// Reads messages from a rosbag2 MCAP bag in log-time order.
@@ -169,9 +179,25 @@ impl BagReader {
     pub fn open(path: impl AsRef<Path>, options: ReadOptions) -> Result<Self, BagError> {
         let path = path.as_ref().to_path_buf();
         let (files, metadata) = resolve_files(&path)?;
+        let (format, mode) = metadata
+            .as_ref()
+            .map(|m| {
+                let i = &m.rosbag2_bagfile_information;
+                (i.compression_format.to_ascii_lowercase(), i.compression_mode.to_ascii_lowercase())
+            })
+            .unwrap_or_default();
+        if !format.is_empty() && format != "zstd" {
+            return Err(BagError::Layout {
+                path,
+                reason: format!("compression_format {format:?} is not supported (only zstd)"),
+            });
+        }
         let mut cursors = Vec::with_capacity(files.len());
         for f in files {
-            cursors.push(FileCursor::open(f)?);
+            let file_compressed = mode == "file" || f.extension().is_some_and(|e| e == "zstd");
+            let mut c = FileCursor::open(f, file_compressed)?;
+            c.message_compressed = mode == "message";
+            cursors.push(c);
         }
         Ok(BagReader {
             files: cursors,
@@ -246,13 +272,29 @@ impl BagReader {
         let e = f.entries[f.pos];
         f.pos += 1;
         self.stats.messages += 1;
+        if f.message_compressed {
+            // rosbag2 `compression_mode: message`: every payload is its own zstd frame.
+            f.msg_buf.clear();
+            let dec = zstd::stream::read::Decoder::new(&f.buf[e.start..e.end])
+                .and_then(|d| d.take(MAX_MESSAGE_BYTES).read_to_end(&mut f.msg_buf));
+            if let Err(err) = dec {
+                self.stats.errors += 1;
+                return Some(Err(corrupt(
+                    &f.path,
+                    "message",
+                    0,
+                    format!("zstd message payload at log time {}: {err}", e.log_time),
+                )));
+            }
+        }
         let f = &self.files[i];
+        let data = if f.message_compressed { &f.msg_buf[..] } else { &f.buf[e.start..e.end] };
         Some(Ok(RawMessage {
             channel: &self.channels[e.channel as usize],
             sequence: e.sequence,
             log_time: e.log_time,
             publish_time: e.publish_time,
-            data: &f.buf[e.start..e.end],
+            data,
         }))
     }
 
@@ -528,6 +570,30 @@ fn load_chunk(
             if compression == "lz4" && uncompressed_size > records_len.saturating_mul(LZ4_MAX_RATIO) + 4096 {
                 return Err(corrupt(&f.path, "chunk", rec_offset, "lz4 chunk claims an impossible size"));
             }
+            if compression == "zstd" {
+                // The frame states its content size: a chunk header that disagrees is corrupt,
+                // and checking before allocating keeps a damaged size from costing gigabytes.
+                match zstd::zstd_safe::get_frame_content_size(&f.raw[..n]) {
+                    Ok(Some(declared)) if declared == uncompressed_size => {}
+                    Ok(Some(declared)) => {
+                        return Err(corrupt(
+                            &f.path,
+                            "chunk",
+                            rec_offset,
+                            format!("zstd frame holds {declared} bytes, chunk header says {uncompressed_size}"),
+                        ));
+                    }
+                    _ if uncompressed_size > records_len.saturating_mul(ZSTD_UNDECLARED_MAX_RATIO) => {
+                        return Err(corrupt(
+                            &f.path,
+                            "chunk",
+                            rec_offset,
+                            "zstd chunk without a declared size claims an implausible ratio",
+                        ));
+                    }
+                    _ => {}
+                }
+            }
             grow(&mut f.buf, want);
             let got = if compression == "zstd" {
                 let dec = match zstd_dec {
@@ -658,9 +724,10 @@ fn read_exact(file: &mut BufReader<File>, out: &mut [u8], path: &Path, offset: u
 }
 
 impl FileCursor {
-    fn open(path: PathBuf) -> Result<Self, BagError> {
+    fn open(path: PathBuf, file_compressed: bool) -> Result<Self, BagError> {
         let io = |source| BagError::Io { path: path.clone(), source };
         let file = File::open(&path).map_err(io)?;
+        let file = if file_compressed { decompress_to_temp(file, &path)? } else { file };
         let file_len = file.metadata().map_err(io)?.len();
         let mut file = BufReader::with_capacity(1 << 16, file);
         let mut magic = [0u8; 8];
@@ -682,6 +749,8 @@ impl FileCursor {
             profile: String::new(),
             pending: Vec::new(),
             unknown_in_batch: 0,
+            message_compressed: false,
+            msg_buf: Vec::new(),
         })
     }
 
@@ -709,6 +778,22 @@ impl FileCursor {
         self.offset += n;
         Ok(())
     }
+}
+
+/// rosbag2 `compression_mode: file` (`x.mcap.zstd`): decompress into an unlinked temporary
+/// file, so the reader works on it like on any other and nothing is left behind.
+fn decompress_to_temp(src: File, path: &Path) -> Result<File, BagError> {
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let k = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = std::env::temp_dir().join(format!(".calib-bag-{}-{k}.mcap", std::process::id()));
+    let io = |source| BagError::Io { path: path.to_path_buf(), source };
+    let mut out = std::fs::OpenOptions::new().read(true).write(true).create_new(true).open(&tmp).map_err(io)?;
+    let r = zstd::stream::copy_decode(src, &mut out);
+    let _ = std::fs::remove_file(&tmp);
+    r.map_err(|e| corrupt(path, "file", 0, format!("zstd-compressed bag file: {e}")))?;
+    use std::io::Seek;
+    out.seek(std::io::SeekFrom::Start(0)).map_err(io)?;
+    Ok(out)
 }
 
 /// Files of a bag path and the folder metadata when there is one.

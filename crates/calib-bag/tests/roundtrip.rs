@@ -1,4 +1,5 @@
 //! Write with BagWriter, read with BagReader; damaged files never panic.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use calib_bag::{AnyMessage, BagError, BagReader, BagWriter, Compression, Qos, ReadOptions, WriteOptions};
 use calib_msgs::builtin_interfaces::Time;
 use calib_msgs::geometry_msgs::Vector3;

@@ -234,6 +234,7 @@ mod tests {
                 }
                 data.extend_from_slice(&(row as u16 + 3).to_be_bytes());
                 data.extend_from_slice(&(1000u32 * (col + 1)).to_be_bytes());
+                data.extend_from_slice(&[0u8; 4]); // point padding
             }
             data.extend_from_slice(&[0u8; 8]);
         }

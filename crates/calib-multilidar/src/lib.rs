@@ -34,8 +34,8 @@
 //! every sweep (and every point when per-point times are given); target box (configured or
 //! automatic); per round of `Config::registration_rounds` (coarse to fine): world clouds with
 //! the current extrinsics, target extraction, joint registration, two-stage solve, update. Before
-//! the last round a sensor-level point-to-plane refinement ([`refine`](crate) module, private)
-//! refines the sensor-to-sensor errors with every view of a sensor moving rigidly with its
+//! the last round a sensor-level point-to-plane refinement (private module `refine`) refines
+//! the sensor-to-sensor errors with every view of a sensor moving rigidly with its
 //! extrinsic; the last round's solve then only estimates the common error.
 //!
 //! Covariances are Gauss-Newton covariances scaled by the residual variance; the pair residuals

@@ -139,7 +139,7 @@ fn state_diff(a: &State, b: &State) -> State {
     d
 }
 
-/// Which components of a measurement are angles (wrapped in residuals).
+/// A direct measurement of some state components (angle components are wrapped in residuals).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measurement {
     /// Time (s).

@@ -576,6 +576,9 @@ fn refine_known_radius(pts: &[Vector3<f64>], init: Vector3<f64>, cfg: &LidarConf
     Some((c, cov, rms, sel))
 }
 
+/// A sphere candidate wins over the others when it has this many times their inliers.
+const DOMINANCE_RATIO: f64 = 2.0;
+
 /// Detects exactly one sphere of the known radius in a static accumulation of sweeps.
 pub fn detect_lidar_sphere<R: Rng + ?Sized>(
     sweeps: &[Sweep],
@@ -697,9 +700,13 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
             distinct.push(d);
         }
     }
+    // Several candidates: accept the best only if it clearly dominates (a ball next to
+    // curved clutter); two comparable spheres are ambiguous.
+    distinct.sort_by_key(|d| std::cmp::Reverse(d.inliers));
     match distinct.len() {
-        1 => Ok(distinct.remove(0)),
         0 => Err(wrong_radius.unwrap_or(LidarRejection::NoSphere)),
+        1 => Ok(distinct.remove(0)),
+        _ if distinct[1].inliers as f64 * DOMINANCE_RATIO <= distinct[0].inliers as f64 => Ok(distinct.remove(0)),
         n => Err(LidarRejection::MultipleSpheres { count: n }),
     }
 }

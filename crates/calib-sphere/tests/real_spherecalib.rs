@@ -114,3 +114,41 @@ fn spherecalib_example3_camera_c1() {
     // The ball is "around 0.3 m": the free-radius fits must agree within 3 cm.
     assert!((rep.mean_free_radius_m - radius).abs() < 0.03);
 }
+
+/// LiDAR side alone on the real scans: prints the centre and free radius per scan.
+#[test]
+#[ignore = "reads /work/shared/data; run with --ignored"]
+fn spherecalib_example3_lidar_only() {
+    use rand::SeedableRng;
+    if !Path::new(DIR).exists() {
+        return;
+    }
+    let cfg = LidarConfig {
+        radius_m: 0.3,
+        roi_min_x_m: None,
+        roi_max_range_m: 15.0,
+        inlier_m: 0.03,
+        ..LidarConfig::default()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut found = 0;
+    for s in 1..=8 {
+        let sweep = load_xyz(&Path::new(DIR).join(format!("data3D/L1_S{s}.xyz")));
+        let r = calib_sphere::detect_lidar_sphere(&[sweep], &cfg, &mut rng);
+        match &r {
+            Ok(d) => {
+                found += 1;
+                eprintln!(
+                    "scan {s}: centre {:.3?} range {:.2} m free radius {:.3} m rms {:.1} mm inliers {}",
+                    d.center_m,
+                    d.center_m.norm(),
+                    d.free_radius_m,
+                    d.rms_m * 1e3,
+                    d.inliers
+                );
+            }
+            Err(e) => eprintln!("scan {s}: {e}"),
+        }
+    }
+    assert!(found > 0);
+}

@@ -1,4 +1,5 @@
 //! Process-boundary tests of the `calib` binary.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::PathBuf;
 use std::process::Command;
 

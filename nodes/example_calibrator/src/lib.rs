@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 use calib_msgs::arbicalib_msgs::{CalibrationProgress, ImuCalibration};
+use calib_msgs::geometry_msgs::Vector3Stamped;
 use calib_msgs::std_msgs::Header;
 use nalgebra::{UnitQuaternion, Vector3};
 use node_kit::{Calibrator, Input, InputKind, InputSpec, NodeSpec, Outgoing, ParamSpec, Params, Rejection, SolveContext, Solved};
@@ -183,9 +184,10 @@ impl Calibrator for ImuStats {
             std.push(gv[i].sqrt() / (2.0 * (n as f64 - 1.0)).sqrt());
         }
         let header = Header { stamp: ctx.stamp, frame_id: self.frame.clone() };
+        let result_header = header.clone();
         let diag = |v: Vector3<f64>| [v.x, 0.0, 0.0, 0.0, v.y, 0.0, 0.0, 0.0, v.z];
         let result = ImuCalibration {
-            header: header.clone(),
+            header: result_header,
             accel_gain: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
             accel_bias: [accel_bias.x, accel_bias.y, accel_bias.z],
             mag_gain: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
@@ -221,6 +223,9 @@ impl Calibrator for ImuStats {
             ),
         );
         s.transforms.push(tf);
+        // A standard-typed latched output, readable by any ROS 2 tool without arbicalib_msgs.
+        let bias = Vector3Stamped { header, vector: calib_convert::imu::to_ros(&self.gyro.mean) };
+        s.latched.push(Outgoing::latched("~/gyro_bias", &bias)?);
         Ok(s)
     }
 }
