@@ -2,9 +2,9 @@
 //! (never the clock) so a scene is reproducible from its parameters. Scene builders live here
 //! and nowhere else.
 #![deny(missing_docs)]
-pub mod imu;
-pub mod multilidar;
-pub mod sphere;
-pub mod perspective;
 #[cfg(feature = "bag")]
 pub mod basic;
+pub mod imu;
+pub mod multilidar;
+pub mod perspective;
+pub mod sphere;

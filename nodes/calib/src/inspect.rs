@@ -96,14 +96,12 @@ pub fn collect(bag: &Path) -> anyhow::Result<Report> {
         .and_then(|m| m.rosbag2_bagfile_information.custom_data.clone())
         .map(|m| m.into_iter().collect())
         .unwrap_or_default();
-    if custom_data.is_empty() {
-        if let Some((_, m)) = r.mcap_metadata().iter().find(|(n, _)| n == "rosbag2") {
-            if let Some(y) = m.get("serialized_metadata") {
-                if let Ok(md) = calib_bag::BagMetadata::parse(y) {
-                    custom_data = md.rosbag2_bagfile_information.custom_data.unwrap_or_default().into_iter().collect();
-                }
-            }
-        }
+    if custom_data.is_empty()
+        && let Some((_, m)) = r.mcap_metadata().iter().find(|(n, _)| n == "rosbag2")
+        && let Some(y) = m.get("serialized_metadata")
+        && let Ok(md) = calib_bag::BagMetadata::parse(y)
+    {
+        custom_data = md.rosbag2_bagfile_information.custom_data.unwrap_or_default().into_iter().collect();
     }
     Ok(Report { files, size_bytes, distro, topics, first, last, errors, custom_data })
 }

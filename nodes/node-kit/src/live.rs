@@ -60,14 +60,14 @@ fn worker<C: Calibrator>(
     let mut seen_decode = vec![0u64; keys.len()];
     let mut out = Vec::new();
     let log_ns = |c: &AtomicI64| c.load(Ordering::Relaxed).max(0) as u64;
-    let mut send = |outputs: &mut Outputs, v: Vec<(String, Outgoing)>, t: u64| -> Result<()> {
+    let send = |outputs: &mut Outputs, v: Vec<(String, Outgoing)>, t: u64| -> Result<()> {
         for (topic, o) in &v {
             outputs.record(topic, o, t)?;
         }
         let _ = publish.send(v);
         Ok(())
     };
-    let mut do_solve = |engine: &mut Engine<C>, outputs: &mut Outputs, t: u64| -> Result<bool> {
+    let do_solve = |engine: &mut Engine<C>, outputs: &mut Outputs, t: u64| -> Result<bool> {
         let Ok(s) = engine.solve(now_wall()) else { return Ok(false) };
         outputs.write_result(&s.result, &s.files)?;
         let v: Vec<(String, Outgoing)> =
@@ -174,7 +174,8 @@ where
     let t = node.create_topic(&name(topic)?, type_name(kind.ros_name())?, &profile).map_err(|e| anyhow!("{e:?}"))?;
     let sub = node.create_subscription::<T>(&t, None).map_err(|e| anyhow!("subscribing {topic}: {e:?}"))?;
     let topic = topic.to_string();
-    tokio::spawn(async move {
+    // ros2-client streams borrow a Subscription that is not Sync: one small thread each.
+    std::thread::spawn(move || futures::executor::block_on(async move {
         let stream = sub.async_stream();
         futures::pin_mut!(stream);
         while let Some(r) = stream.next().await {
@@ -196,7 +197,7 @@ where
                 }
             }
         }
-    });
+    }));
     Ok(())
 }
 
@@ -251,14 +252,16 @@ pub(crate) async fn run<C: Calibrator>(
             .map_err(|e| anyhow!("{e:?}"))?;
         let sub = node.create_subscription::<rosgraph_msgs::Clock>(&t, None).map_err(|e| anyhow!("{e:?}"))?;
         let sim = sim_clock.clone();
-        tokio::spawn(async move {
-            let st = sub.async_stream();
-            futures::pin_mut!(st);
-            while let Some(r) = st.next().await {
-                if let Ok((c, _)) = r {
-                    sim.store(c.clock.as_nanos(), Ordering::Relaxed);
+        std::thread::spawn(move || {
+            futures::executor::block_on(async move {
+                let st = sub.async_stream();
+                futures::pin_mut!(st);
+                while let Some(r) = st.next().await {
+                    if let Ok((c, _)) = r {
+                        sim.store(c.clock.as_nanos(), Ordering::Relaxed);
+                    }
                 }
-            }
+            })
         });
     }
     // Trigger topic: any std_msgs/String on ~/trigger asks for a solve now.
@@ -270,14 +273,16 @@ pub(crate) async fn run<C: Calibrator>(
             .map_err(|e| anyhow!("{e:?}"))?;
         let sub = node.create_subscription::<std_msgs::StringMsg>(&t, None).map_err(|e| anyhow!("{e:?}"))?;
         let tx = ctl_tx.clone();
-        tokio::spawn(async move {
-            let st = sub.async_stream();
-            futures::pin_mut!(st);
-            while let Some(r) = st.next().await {
-                if r.is_ok() && tx.send(Ctl::Trigger).is_err() {
-                    break;
+        std::thread::spawn(move || {
+            futures::executor::block_on(async move {
+                let st = sub.async_stream();
+                futures::pin_mut!(st);
+                while let Some(r) = st.next().await {
+                    if r.is_ok() && tx.send(Ctl::Trigger).is_err() {
+                        break;
+                    }
                 }
-            }
+            })
         });
     }
     let names = engine.names.clone();

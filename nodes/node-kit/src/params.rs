@@ -172,7 +172,7 @@ impl ParamSpec {
     pub fn check(&self, source: &str, value: ParamValue) -> Result<ParamValue, ParamError> {
         let wrong = |v: &ParamValue| ParamError::WrongType {
             key: self.name.clone(),
-            source: source.into(),
+            origin: source.into(),
             expected: self.default.type_name(),
             got: format!("{} {v}", v.type_name()),
         };
@@ -184,7 +184,7 @@ impl ParamSpec {
         };
         let bad = |shown: String| ParamError::OutOfRange {
             key: self.name.clone(),
-            source: source.into(),
+            origin: source.into(),
             value: shown,
             allowed: self.range_text(),
         };
@@ -207,36 +207,36 @@ impl ParamSpec {
 #[derive(Debug, thiserror::Error)]
 pub enum ParamError {
     /// A key no spec declares.
-    #[error("{source}: unknown parameter {key:?} for node {node:?} (known: {known})")]
+    #[error("{origin}: unknown parameter {key:?} for node {node:?} (known: {known})")]
     Unknown {
         /// The key.
         key: String,
         /// File or command line.
-        source: String,
+        origin: String,
         /// Node name.
         node: String,
         /// Declared names.
         known: String,
     },
     /// A value outside the allowed range.
-    #[error("{source}: parameter {key:?} = {value} is out of range (allowed: {allowed})")]
+    #[error("{origin}: parameter {key:?} = {value} is out of range (allowed: {allowed})")]
     OutOfRange {
         /// The key.
         key: String,
         /// File or command line.
-        source: String,
+        origin: String,
         /// The value.
         value: String,
         /// The allowed range.
         allowed: String,
     },
     /// A value of the wrong type.
-    #[error("{source}: parameter {key:?} must be a {expected}, got {got}")]
+    #[error("{origin}: parameter {key:?} must be a {expected}, got {got}")]
     WrongType {
         /// The key.
         key: String,
         /// File or command line.
-        source: String,
+        origin: String,
         /// Expected type.
         expected: &'static str,
         /// What was given.
@@ -331,7 +331,7 @@ impl Params {
     pub fn set(&mut self, source: &str, name: &str, value: ParamValue) -> Result<(), ParamError> {
         let spec = self.spec(name).ok_or_else(|| ParamError::Unknown {
             key: name.into(),
-            source: source.into(),
+            origin: source.into(),
             node: self.node.clone(),
             known: self.specs.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "),
         })?;
@@ -365,7 +365,7 @@ impl Params {
             for (name, v) in flat {
                 let value = yaml_to_value(&v).ok_or_else(|| ParamError::WrongType {
                     key: name.clone(),
-                    source: source.clone(),
+                    origin: source.clone(),
                     expected: "bool, number, string or a list of numbers or strings",
                     got: format!("{v:?}"),
                 })?;

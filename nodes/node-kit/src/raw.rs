@@ -21,7 +21,7 @@ impl Serialize for RawCdrBody {
 pub fn qos_profile(q: calib_bag::Qos) -> ros2_client::QosProfile {
     use calib_bag::{Durability, Reliability};
     use ros2_client::qos::{Durability as D, History, WhenFull};
-    let p = ros2_client::QosProfile::publisher_default().history(History::KeepLast { depth: q.depth.max(1) as i32 });
+    let p = ros2_client::QosProfile::publisher_default().history(History::KeepLast { depth: q.depth.max(1) as usize });
     let p = match q.reliability {
         Reliability::Reliable => p.reliability_reliable(WhenFull::Wait(std::time::Duration::from_millis(100))),
         Reliability::BestEffort => p.reliability_best_effort(),
