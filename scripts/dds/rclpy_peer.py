@@ -93,6 +93,6 @@ spin_until(lambda: diags, 5)
 msg = diags[-1].status[0].message if diags else ""
 check("diagnostics", bool(diags), f"level={diags[-1].status[0].level if diags else None} msg={msg}")
 pubs = node.get_publishers_info_by_topic(f"/{NODE}/result")
-check("result_publisher_latched", any("TRANSIENT_LOCAL" in str(p.qos_profile.durability) for p in pubs),
+check("result_publisher_latched", any(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs),
       str([(p.node_name, str(p.qos_profile.durability)) for p in pubs]))
 node.destroy_node(); rclpy.shutdown()

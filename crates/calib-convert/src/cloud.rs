@@ -259,7 +259,11 @@ mod tests {
 
     #[test]
     fn int16_coordinates_and_nan_policy() {
-        let fields = vec![field("x", 0, PointField::INT16), field("y", 2, PointField::INT16), field("z", 4, PointField::FLOAT32)];
+        let fields = vec![
+            field("x", 0, PointField::INT16),
+            field("y", 2, PointField::INT16),
+            field("z", 4, PointField::FLOAT32),
+        ];
         let mut data = Vec::new();
         for (x, z) in [(-5i16, 1.0f32), (7, f32::NAN)] {
             data.extend_from_slice(&x.to_le_bytes());
@@ -283,7 +287,9 @@ mod tests {
         assert!(matches!(decode(&m, DecodeOptions::default()), Err(Error::MissingField { name, .. }) if name == "y"));
         let mut m = good.clone();
         m.point_step = 8; // z at offset 8 needs 12 bytes
-        assert!(matches!(decode(&m, DecodeOptions::default()), Err(Error::FieldOutsidePoint { name, .. }) if name == "z"));
+        assert!(
+            matches!(decode(&m, DecodeOptions::default()), Err(Error::FieldOutsidePoint { name, .. }) if name == "z")
+        );
         let mut m = good.clone();
         m.row_step = 32;
         assert!(matches!(decode(&m, DecodeOptions::default()), Err(Error::RowStepTooSmall { .. })));

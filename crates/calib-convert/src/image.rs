@@ -88,7 +88,12 @@ fn check<B: AsRef<[u8]>>(msg: &Image<B>) -> Result<Src, Error> {
     let src = Src::parse(&msg.encoding)?;
     let bpp = src.bytes_per_pixel();
     if (msg.step as usize) < msg.width as usize * bpp {
-        return Err(Error::StepTooSmall { step: msg.step, width: msg.width, bytes_per_pixel: bpp, encoding: msg.encoding.clone() });
+        return Err(Error::StepTooSmall {
+            step: msg.step,
+            width: msg.width,
+            bytes_per_pixel: bpp,
+            encoding: msg.encoding.clone(),
+        });
     }
     let expected = msg.height as usize * msg.step as usize;
     let got = msg.data.as_ref().len();
@@ -158,8 +163,11 @@ pub fn image_to_rgb8<B: AsRef<[u8]>>(msg: &Image<B>) -> Result<Pixels, Error> {
 /// Decode a PNG or JPEG CompressedImage (format detected from the bytes) to `format`.
 pub fn compressed_to<B: AsRef<[u8]>>(msg: &CompressedImage<B>, format: PixelFormat) -> Result<Pixels, Error> {
     let bytes = msg.data.as_ref();
-    let img = ::image::load_from_memory(bytes)
-        .map_err(|source| Error::Decode { format: msg.format.clone(), bytes: bytes.len(), source })?;
+    let img = ::image::load_from_memory(bytes).map_err(|source| Error::Decode {
+        format: msg.format.clone(),
+        bytes: bytes.len(),
+        source,
+    })?;
     let (width, height) = (img.width(), img.height());
     let data = match format {
         PixelFormat::Gray8 => img.into_luma8().into_raw(),

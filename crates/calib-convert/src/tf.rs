@@ -44,7 +44,12 @@ pub fn transform(iso: &Isometry3<f64>) -> Transform {
 }
 
 /// A TransformStamped `parent_from_child` for `/tf_static`.
-pub fn transform_stamped(parent: &str, child: &str, stamp: Time, parent_from_child: &Isometry3<f64>) -> TransformStamped {
+pub fn transform_stamped(
+    parent: &str,
+    child: &str,
+    stamp: Time,
+    parent_from_child: &Isometry3<f64>,
+) -> TransformStamped {
     TransformStamped {
         header: Header { stamp, frame_id: parent.to_string() },
         child_frame_id: child.to_string(),

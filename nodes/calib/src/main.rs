@@ -41,6 +41,30 @@ enum Command {
         #[arg(long)]
         list: bool,
     },
+    /// Replay a bag onto ROS 2 (DDS) with /clock, keeping each topic's recorded QoS: our
+    /// `ros2 bag play --clock`.
+    Play {
+        /// A `.mcap` file or a rosbag2 folder.
+        bag: PathBuf,
+        /// Times real time (2.0 = twice as fast).
+        #[arg(long, default_value_t = 1.0)]
+        rate: f64,
+        /// Start again at the end, until interrupted.
+        #[arg(long = "loop")]
+        loop_: bool,
+        /// Skip this much of the bag's beginning, s.
+        #[arg(long, default_value_t = 0.0)]
+        start_offset: f64,
+        /// Only these topics (comma separated or repeated).
+        #[arg(long, value_delimiter = ',')]
+        topics: Vec<String>,
+        /// Do not publish /clock.
+        #[arg(long)]
+        no_clock: bool,
+        /// Wait this long for subscribers to match before publishing, s.
+        #[arg(long, default_value_t = 2.0)]
+        wait_for_subscribers: f64,
+    },
     /// Run the demo over the shipped bags (writes results under `calib_out/`).
     Demo {
         /// Where to write the demo's outputs.
@@ -61,6 +85,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Synth { .. } => anyhow::bail!("usage: calib synth SCENARIO -o BAG (see --list)"),
         Command::Demo { output_dir } => demo(&output_dir),
+        Command::Play { bag, rate, loop_, start_offset, topics, no_clock, wait_for_subscribers } => {
+            let opts = node_kit::play::PlayOptions {
+                rate,
+                loop_,
+                start_offset_s: start_offset,
+                topics: if topics.is_empty() { None } else { Some(topics) },
+                clock: !no_clock,
+                wait_for_subscribers_s: wait_for_subscribers,
+                ..Default::default()
+            };
+            play(&bag, opts)
+        }
     }
 }
 
@@ -76,6 +112,26 @@ fn demo(out: &std::path::Path) -> anyhow::Result<()> {
     synth::run("basic", &bag, synth::SynthArgs { seed: 7, duration_s: Some(2.0) })?;
     println!("\n== calib inspect {}", bag.display());
     inspect::run(&bag)
+}
+
+fn play(bag: &std::path::Path, opts: node_kit::play::PlayOptions) -> anyhow::Result<()> {
+    let _ = env_logger::Builder::from_env(
+        env_logger::Env::default().default_filter_or("info,rustdds=error,ros2_client=error"),
+    )
+    .try_init();
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+    let stats = rt.block_on(node_kit::play::play_bag(bag, opts))?;
+    for (topic, n) in &stats.published {
+        println!("{topic}: {n} messages");
+    }
+    println!(
+        "played {} messages in {:.2} s ({} loops, {} skipped: not little-endian CDR)",
+        stats.published.values().sum::<u64>(),
+        stats.wall.as_secs_f64(),
+        stats.loops,
+        stats.skipped
+    );
+    Ok(())
 }
 
 fn main() -> ExitCode {

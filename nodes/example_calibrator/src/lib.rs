@@ -12,7 +12,9 @@ use calib_msgs::arbicalib_msgs::{CalibrationProgress, ImuCalibration};
 use calib_msgs::geometry_msgs::Vector3Stamped;
 use calib_msgs::std_msgs::Header;
 use nalgebra::{UnitQuaternion, Vector3};
-use node_kit::{Calibrator, Input, InputKind, InputSpec, NodeSpec, Outgoing, ParamSpec, Params, Rejection, SolveContext, Solved};
+use node_kit::{
+    Calibrator, Input, InputKind, InputSpec, NodeSpec, Outgoing, ParamSpec, Params, Rejection, SolveContext, Solved,
+};
 
 /// Node name and parameters.
 pub fn spec() -> NodeSpec {
@@ -20,12 +22,18 @@ pub fn spec() -> NodeSpec {
         name: "example_calibrator",
         description: "gyro/accel bias and noise of a still IMU (node-kit example)",
         params: vec![
-            ParamSpec::int("min_samples", 500).unit("samples").range(10.0, 1e7).describe("samples needed before a solve"),
+            ParamSpec::int("min_samples", 500)
+                .unit("samples")
+                .range(10.0, 1e7)
+                .describe("samples needed before a solve"),
             ParamSpec::double("still_gyro_threshold_rad_s", 0.2)
                 .unit("rad/s")
                 .range(0.0, 10.0)
                 .describe("samples with a larger angular rate are rejected as motion"),
-            ParamSpec::double("gravity_m_s2", 9.80665).unit("m/s^2").range(9.7, 9.9).describe("local gravity magnitude"),
+            ParamSpec::double("gravity_m_s2", 9.80665)
+                .unit("m/s^2")
+                .range(9.7, 9.9)
+                .describe("local gravity magnitude"),
             ParamSpec::string("level_frame", "imu_level").describe("child-of-nothing frame whose z is up"),
             ParamSpec::bool("publish_corrected", false).describe("publish ~/imu_corrected (gyro bias removed)"),
         ],
@@ -121,7 +129,9 @@ impl Calibrator for ImuStats {
                 if self.publish_corrected {
                     let mut c = m.clone();
                     c.angular_velocity = calib_convert::imu::to_ros(&(s.gyro - self.gyro.mean));
-                    out.push(Outgoing::stream("~/imu_corrected", &c).map_err(|e| Rejection::new("encode", e.to_string()))?);
+                    out.push(
+                        Outgoing::stream("~/imu_corrected", &c).map_err(|e| Rejection::new("encode", e.to_string()))?,
+                    );
                 }
                 Ok(())
             }
@@ -206,7 +216,8 @@ impl Calibrator for ImuStats {
             provenance: ctx.provenance.clone(),
             ..Default::default()
         };
-        let level_from_imu = UnitQuaternion::rotation_between(&up, &Vector3::z()).unwrap_or_else(UnitQuaternion::identity);
+        let level_from_imu =
+            UnitQuaternion::rotation_between(&up, &Vector3::z()).unwrap_or_else(UnitQuaternion::identity);
         let iso = nalgebra::Isometry3::from_parts(nalgebra::Translation3::identity(), level_from_imu);
         let tf = calib_convert::tf::transform_stamped(&self.level_frame, &self.frame, ctx.stamp, &iso);
         let mut s = Solved::new(

@@ -1,4 +1,5 @@
 //! The real binary in bag mode: result files, output.mcap contents, exit codes, bad input.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers outside #[test] fns
 mod common;
 
 use std::process::Command;
@@ -80,7 +81,13 @@ fn not_enough_data_exits_1_with_reason() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("in.mcap");
     common::write_bag(&bag, 100, false);
-    let o = bin().args(["--no-progress", "--bag"]).arg(&bag).arg("--output-dir").arg(dir.path().join("o")).output().unwrap();
+    let o = bin()
+        .args(["--no-progress", "--bag"])
+        .arg(&bag)
+        .arg("--output-dir")
+        .arg(dir.path().join("o"))
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(stderr.contains("NO RESULT") && stderr.contains("100/500"), "{stderr}");
@@ -88,7 +95,7 @@ fn not_enough_data_exits_1_with_reason() {
 
 #[test]
 fn params_file_and_bad_params() {
-    let cfg = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/example_calibrator.yaml");
+    let cfg = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/example_calibrator.yaml");
     let o = bin().args(["--print-params", "--ros-args", "--params-file"]).arg(&cfg).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("min_samples: 500"));

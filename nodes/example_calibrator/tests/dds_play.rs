@@ -1,6 +1,7 @@
 //! `play` of a bag into the live node gives the same result as `--bag` on the same bag, and a
 //! late-joining Cyclone DDS reader still receives /tf_static. Loopback-only netns; skipped when
 //! unshare or the Python venv (cyclonedds) is missing unless ARBICALIB_REQUIRE_DDS=1.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers outside #[test] fns
 mod common;
 
 use std::path::{Path, PathBuf};

@@ -1,6 +1,7 @@
 //! Live DDS against a real ROS 2 node (rclpy on rmw_fastrtps_cpp), inside a loopback-only
 //! network namespace (`unshare -n`). Skipped (with a message) when unshare or the rclpy venv
 //! is not available; set ARBICALIB_REQUIRE_DDS=1 to make that a failure.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers outside #[test] fns
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -70,7 +70,10 @@ impl NodeArgs {
                         }
                     }
                     "--log-level" => out.log_level = Some(value("--log-level")?),
-                    "--enable-rosout-logs" | "--disable-rosout-logs" | "--disable-stdout-logs" | "--enable-stdout-logs"
+                    "--enable-rosout-logs"
+                    | "--disable-rosout-logs"
+                    | "--disable-stdout-logs"
+                    | "--enable-stdout-logs"
                     | "--disable-external-lib-logs" => {}
                     other => bail!("unknown --ros-args argument {other:?}\n{USAGE}"),
                 }

@@ -76,7 +76,12 @@ pub(crate) fn run<C: Calibrator>(
         if m.channel.type_name != kind.ros_name() {
             engine.count_decode_error(
                 key,
-                &format!("bag topic {} has type {}, expected {}", m.channel.topic, m.channel.type_name, kind.ros_name()),
+                &format!(
+                    "bag topic {} has type {}, expected {}",
+                    m.channel.topic,
+                    m.channel.type_name,
+                    kind.ros_name()
+                ),
             );
             continue;
         }

@@ -10,7 +10,7 @@ use crate::params::Params;
 
 /// An input message, owned.
 #[derive(Debug, Clone, PartialEq)]
-#[allow(missing_docs)]
+#[allow(missing_docs, clippy::large_enum_variant)]
 pub enum Input {
     Imu(s::Imu),
     MagneticField(s::MagneticField),

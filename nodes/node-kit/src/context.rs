@@ -19,9 +19,12 @@ impl DiscoveryEnv {
     /// Read the variables through `get` (`std::env::var` in practice).
     pub fn from_lookup(get: impl Fn(&str) -> Option<String>) -> Result<Self> {
         let domain_id = match get("ROS_DOMAIN_ID").filter(|s| !s.trim().is_empty()) {
-            Some(s) => s.trim().parse::<u16>().ok().filter(|d| *d <= 232).with_context(|| {
-                format!("ROS_DOMAIN_ID={s:?} is not a domain id (0..=232)")
-            })?,
+            Some(s) => s
+                .trim()
+                .parse::<u16>()
+                .ok()
+                .filter(|d| *d <= 232)
+                .with_context(|| format!("ROS_DOMAIN_ID={s:?} is not a domain id (0..=232)"))?,
             None => 0,
         };
         let localhost_only = get("ROS_LOCALHOST_ONLY").is_some_and(|v| v.trim() == "1")

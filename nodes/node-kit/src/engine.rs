@@ -81,7 +81,11 @@ impl<C: Calibrator> Engine<C> {
                 self.names.resolve(key),
                 r.reason,
                 r.detail,
-                if *n == LOG_REJECTIONS_PER_REASON { " (further rejections of this kind are only counted)" } else { "" }
+                if *n == LOG_REJECTIONS_PER_REASON {
+                    " (further rejections of this kind are only counted)"
+                } else {
+                    ""
+                }
             );
         }
         if let Some(s) = self.stats.get_mut(key) {
@@ -115,7 +119,11 @@ impl<C: Calibrator> Engine<C> {
                 if let Some(prev) = s.last_stamp_ns.filter(|p| ns < *p) {
                     let r = Rejection::new(
                         "time_backwards",
-                        format!("stamp {:.6} s is {:.6} s before the previous one", t.as_secs_f64(), (prev - ns) as f64 * 1e-9),
+                        format!(
+                            "stamp {:.6} s is {:.6} s before the previous one",
+                            t.as_secs_f64(),
+                            (prev - ns) as f64 * 1e-9
+                        ),
                     );
                     self.reject(key, &r);
                     return;
@@ -232,7 +240,7 @@ impl<C: Calibrator> Engine<C> {
         for (k, s) in &self.stats {
             let t = self.names.resolve(k);
             values.push(KeyValue {
-                key: format!("{t}"),
+                key: t.to_string(),
                 value: format!(
                     "received={} accepted={} rejected={} dropped={} decode_errors={}",
                     s.received, s.accepted, s.rejected, s.dropped, s.decode_errors

@@ -83,7 +83,10 @@ pub fn common_params() -> Vec<ParamSpec> {
             .unit("1")
             .range(1.0, 1000.0)
             .describe("solve again once the accepted samples grew by this factor since the last solve"),
-        ParamSpec::double("progress_rate_hz", 1.0).unit("Hz").range(0.1, 50.0).describe("~/progress and /diagnostics rate"),
+        ParamSpec::double("progress_rate_hz", 1.0)
+            .unit("Hz")
+            .range(0.1, 50.0)
+            .describe("~/progress and /diagnostics rate"),
     ]
 }
 
@@ -212,7 +215,11 @@ where
     })
 }
 
-fn make_node(ctx: &ros2_client::Context, s: &Setup, params_tx: std::sync::mpsc::Sender<Params>) -> Result<ros2_client::Node> {
+fn make_node(
+    ctx: &ros2_client::Context,
+    s: &Setup,
+    params_tx: std::sync::mpsc::Sender<Params>,
+) -> Result<ros2_client::Node> {
     let mut opts = ros2_client::NodeOptions::new().enable_rosout(true);
     for (name, v) in s.params.values() {
         // ros2-client declares use_sim_time itself.
@@ -244,7 +251,8 @@ fn make_node(ctx: &ros2_client::Context, s: &Setup, params_tx: std::sync::mpsc::
         let _ = params_tx.send(p.clone());
         Ok(())
     }));
-    let nn = ros2_client::NodeName::new(&s.names.namespace, &s.names.node).map_err(|e| anyhow::anyhow!("node name: {e:?}"))?;
+    let nn = ros2_client::NodeName::new(&s.names.namespace, &s.names.node)
+        .map_err(|e| anyhow::anyhow!("node name: {e:?}"))?;
     let node = ctx.new_node(nn, opts).map_err(|e| anyhow::anyhow!("creating node: {e:?}"))?;
     if s.params.bool("use_sim_time") {
         node.set_parameter("use_sim_time", ros2_client::ParameterValue::Boolean(true))

@@ -1,8 +1,8 @@
 //! Live mode: DDS subscriptions -> bounded queue -> estimator thread -> DDS publications.
 use std::collections::HashMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Result, anyhow};
@@ -154,6 +154,7 @@ fn worker<C: Calibrator>(
     Ok(produced)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn spawn_input<T>(
     node: &mut Node,
     topic: &str,
@@ -175,29 +176,31 @@ where
     let sub = node.create_subscription::<T>(&t, None).map_err(|e| anyhow!("subscribing {topic}: {e:?}"))?;
     let topic = topic.to_string();
     // ros2-client streams borrow a Subscription that is not Sync: one small thread each.
-    std::thread::spawn(move || futures::executor::block_on(async move {
-        let stream = sub.async_stream();
-        futures::pin_mut!(stream);
-        while let Some(r) = stream.next().await {
-            let c = &counters[idx];
-            match r {
-                Ok((m, _)) => {
-                    c.received.fetch_add(1, Ordering::Relaxed);
-                    match tx.try_send((idx, wrap(m))) {
-                        Ok(()) => {}
-                        Err(TrySendError::Full(_)) => {
-                            c.dropped.fetch_add(1, Ordering::Relaxed);
+    std::thread::spawn(move || {
+        futures::executor::block_on(async move {
+            let stream = sub.async_stream();
+            futures::pin_mut!(stream);
+            while let Some(r) = stream.next().await {
+                let c = &counters[idx];
+                match r {
+                    Ok((m, _)) => {
+                        c.received.fetch_add(1, Ordering::Relaxed);
+                        match tx.try_send((idx, wrap(m))) {
+                            Ok(()) => {}
+                            Err(TrySendError::Full(_)) => {
+                                c.dropped.fetch_add(1, Ordering::Relaxed);
+                            }
+                            Err(TrySendError::Disconnected(_)) => break,
                         }
-                        Err(TrySendError::Disconnected(_)) => break,
+                    }
+                    Err(e) => {
+                        c.decode_errors.fetch_add(1, Ordering::Relaxed);
+                        log::debug!("{topic}: read error {e:?}");
                     }
                 }
-                Err(e) => {
-                    c.decode_errors.fetch_add(1, Ordering::Relaxed);
-                    log::debug!("{topic}: read error {e:?}");
-                }
             }
-        }
-    }));
+        })
+    });
     Ok(())
 }
 
@@ -215,7 +218,11 @@ pub(crate) async fn run<C: Calibrator>(
     let counters: Arc<Vec<InputCounters>> = Arc::new(
         specs
             .iter()
-            .map(|_| InputCounters { received: AtomicU64::new(0), dropped: AtomicU64::new(0), decode_errors: AtomicU64::new(0) })
+            .map(|_| InputCounters {
+                received: AtomicU64::new(0),
+                dropped: AtomicU64::new(0),
+                decode_errors: AtomicU64::new(0),
+            })
             .collect(),
     );
     let (data_tx, data_rx) = std::sync::mpsc::sync_channel(cfg.queue_depth.max(1));
@@ -223,7 +230,9 @@ pub(crate) async fn run<C: Calibrator>(
         let (t, k, q, tx, c) = (&resolved[i], spec.kind, spec.qos, data_tx.clone(), counters.clone());
         match spec.kind {
             InputKind::Imu => spawn_input::<s::Imu>(&mut node, t, k, q, i, tx, c, Input::Imu)?,
-            InputKind::MagneticField => spawn_input::<s::MagneticField>(&mut node, t, k, q, i, tx, c, Input::MagneticField)?,
+            InputKind::MagneticField => {
+                spawn_input::<s::MagneticField>(&mut node, t, k, q, i, tx, c, Input::MagneticField)?
+            }
             InputKind::PointCloud2 => spawn_input::<s::PointCloud2>(&mut node, t, k, q, i, tx, c, Input::PointCloud2)?,
             InputKind::Image => spawn_input::<s::Image>(&mut node, t, k, q, i, tx, c, Input::Image)?,
             InputKind::CompressedImage => {
@@ -268,9 +277,8 @@ pub(crate) async fn run<C: Calibrator>(
     {
         let trigger = engine.names.resolve("~/trigger");
         let q = qos_profile(Qos::DEFAULT);
-        let t = node
-            .create_topic(&name(&trigger)?, type_name("std_msgs/msg/String")?, &q)
-            .map_err(|e| anyhow!("{e:?}"))?;
+        let t =
+            node.create_topic(&name(&trigger)?, type_name("std_msgs/msg/String")?, &q).map_err(|e| anyhow!("{e:?}"))?;
         let sub = node.create_subscription::<std_msgs::StringMsg>(&t, None).map_err(|e| anyhow!("{e:?}"))?;
         let tx = ctl_tx.clone();
         std::thread::spawn(move || {
@@ -325,7 +333,7 @@ pub(crate) async fn run<C: Calibrator>(
                     }
                 }
                 let stale = !any_data && started.elapsed() >= cfg.stale_timeout;
-                if !silent.is_empty() && (started.elapsed().as_secs() % 10 == 0) { log::warn!("{}", silent.join("; ")); }
+                if !silent.is_empty() && started.elapsed().as_secs().is_multiple_of(10) { log::warn!("{}", silent.join("; ")); }
                 let _ = ctl_tx.send(Ctl::Tick { stamp: now, silent, stale });
             }
         }
@@ -378,4 +386,3 @@ async fn publish_one(
     let p = pubs.get(topic).ok_or_else(|| anyhow!("publisher vanished"))?;
     p.async_publish(RawCdrBody(o.cdr[4..].to_vec())).await.map_err(|e| anyhow!("{e:?}"))
 }
-

@@ -442,7 +442,13 @@ impl Params {
                 ParamValue::Double(d) => format!("{d:?}"),
                 other => other.to_string(),
             };
-            s += &format!("    # {} [{}] {}\n    {}: {shown}\n", spec.description, spec.unit, spec.range_text(), spec.name);
+            s += &format!(
+                "    # {} [{}] {}\n    {}: {shown}\n",
+                spec.description,
+                spec.unit,
+                spec.range_text(),
+                spec.name
+            );
         }
         s
     }

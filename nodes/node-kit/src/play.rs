@@ -67,7 +67,10 @@ pub async fn play_bag(path: &Path, opts: PlayOptions) -> Result<PlayStats> {
     }
     let ctx = crate::make_context()?;
     let mut node = ctx
-        .new_node(NodeName::new("/", &opts.node_name).map_err(|e| anyhow!("{e:?}"))?, NodeOptions::new().enable_rosout(false))
+        .new_node(
+            NodeName::new("/", &opts.node_name).map_err(|e| anyhow!("{e:?}"))?,
+            NodeOptions::new().enable_rosout(false),
+        )
         .map_err(|e| anyhow!("{e:?}"))?;
     let spinner = tokio::spawn(node.spinner().map_err(|e| anyhow!("{e:?}"))?.spin());
     let read_opts = || ReadOptions { topics: opts.topics.clone(), skip_crc: true, ..Default::default() };
@@ -120,12 +123,10 @@ pub async fn play_bag(path: &Path, opts: PlayOptions) -> Result<PlayStats> {
             if let Some(d) = due.checked_sub(loop_wall.elapsed()) {
                 tokio::time::sleep(d).await;
             }
-            if let Some(c) = &clock_pub {
-                if m.log_time >= next_clock {
-                    next_clock = m.log_time + clock_period_ns;
-                    let msg = Clock { clock: Time::from_nanos(m.log_time as i64) };
-                    let _ = c.async_publish(msg).await;
-                }
+            if let Some(c) = clock_pub.as_ref().filter(|_| m.log_time >= next_clock) {
+                next_clock = m.log_time + clock_period_ns;
+                let msg = Clock { clock: Time::from_nanos(m.log_time as i64) };
+                let _ = c.async_publish(msg).await;
             }
             if m.data.len() < 4 || m.data[..2] != [0x00, 0x01] {
                 stats.skipped += 1;

@@ -45,5 +45,6 @@ pub fn type_name(ros_name: &str) -> anyhow::Result<ros2_client::MessageTypeName>
 /// A fully qualified topic name as a ros2-client Name.
 pub fn name(full: &str) -> anyhow::Result<ros2_client::Name> {
     let (ns, base) = full.rsplit_once('/').ok_or_else(|| anyhow::anyhow!("topic {full:?} is not absolute"))?;
-    ros2_client::Name::new(if ns.is_empty() { "/" } else { ns }, base).map_err(|e| anyhow::anyhow!("topic {full:?}: {e:?}"))
+    ros2_client::Name::new(if ns.is_empty() { "/" } else { ns }, base)
+        .map_err(|e| anyhow::anyhow!("topic {full:?}: {e:?}"))
 }

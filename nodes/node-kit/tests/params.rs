@@ -1,5 +1,6 @@
 //! Parameter specs and files: every file in config/ loads; unknown keys and out-of-range
 //! values fail naming them.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers outside #[test] fns
 use std::io::Write;
 
 use node_kit::{NodeSpec, ParamSpec, setup};
@@ -34,7 +35,8 @@ fn loads_wildcard_named_and_nested_sections_then_cli_overrides() {
          prior:\n      xyz: [1.0, 2, 3.5]\nother_node:\n  ros__parameters:\n    whatever: 1\n",
     );
     let p = f.path().to_str().unwrap();
-    let s = setup(&spec(), args(&["--ros-args", "--params-file", p, "-r", "__ns:=/robot7", "-p", "min_samples:=20"])).unwrap();
+    let s = setup(&spec(), args(&["--ros-args", "--params-file", p, "-r", "__ns:=/robot7", "-p", "min_samples:=20"]))
+        .unwrap();
     assert_eq!(s.params.str("robot_id"), "r7");
     assert_eq!(s.params.f64("radius_m"), 0.5);
     assert_eq!(s.params.f64s("prior.xyz"), vec![1.0, 2.0, 3.5]);

@@ -1,5 +1,5 @@
 //! Shared fixture: a still-IMU bag with known bias and noise, plus malformed messages.
-#![allow(dead_code)]
+#![allow(dead_code, clippy::unwrap_used, clippy::field_reassign_with_default)] // test fixture
 use std::path::Path;
 
 use calib_bag::{BagWriter, Qos, WriteOptions};
@@ -18,7 +18,8 @@ pub fn imu(i: usize, rng: &mut rand_chacha::ChaCha8Rng) -> Imu {
     let n = Normal::new(0.0, GYRO_NOISE).unwrap();
     let a = Normal::new(0.0, 0.02).unwrap();
     let mut m = Imu::default();
-    m.header = Header { stamp: Time::from_nanos(T0_NS + (i as f64 * 1e9 / RATE_HZ) as i64), frame_id: "imu_link".into() };
+    m.header =
+        Header { stamp: Time::from_nanos(T0_NS + (i as f64 * 1e9 / RATE_HZ) as i64), frame_id: "imu_link".into() };
     m.angular_velocity.x = GYRO_BIAS[0] + n.sample(rng);
     m.angular_velocity.y = GYRO_BIAS[1] + n.sample(rng);
     m.angular_velocity.z = GYRO_BIAS[2] + n.sample(rng);
