@@ -1,5 +1,5 @@
 //! Real recordings: InvenSense MPU6050 + Honeywell HMC5883L, hand-rotated
-//! (`/work/shared/data/sensor_fusion_mpu6050_hmc5883l/data/set-2`, EUPL-1.2, sunsided/sensor-fusion).
+//! (`../shared/data/sensor_fusion_mpu6050_hmc5883l/data/set-2` beside the repository, EUPL-1.2, sunsided/sensor-fusion).
 //! Skipped (with a message) when the data directory is absent.
 //!
 //! Axis notes from the data set's README: the accelerometer reports -1 g on the axis pointing up
@@ -8,9 +8,12 @@
 //! a bias and a flipped x sign, so it is not used.
 use calib_imu::{Calibrator, Config, DetectionConfig, Observation};
 use nalgebra::Vector3;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-const DATA: &str = "/work/shared/data/sensor_fusion_mpu6050_hmc5883l/data/set-2";
+/// The recordings, in `../shared/data` beside the repository (CI lays shared/ there).
+fn data_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/sensor_fusion_mpu6050_hmc5883l/data/set-2")
+}
 const G0: f64 = 9.80665;
 
 /// Parse `t_s,x,y,z` rows (header skipped) scaled by `scale`.
@@ -30,7 +33,7 @@ fn read_csv(path: &Path, scale: f64) -> Option<Vec<(f64, Vector3<f64>)>> {
 type Recording = (String, Vec<(f64, Vector3<f64>)>, Vec<(f64, Vector3<f64>)>);
 
 fn sequences() -> Option<Vec<Recording>> {
-    let root = PathBuf::from(DATA);
+    let root = data_dir();
     let names = [
         "unmoved-with-x-pointing-forward",
         "unmoved-with-z-pointing-front-and-x-up",
@@ -62,10 +65,7 @@ fn hand_held() -> Config {
 
 #[test]
 fn hand_rotated_recordings_calibrate_consistently() {
-    let Some(seqs) = sequences() else {
-        eprintln!("real data not found under {DATA}: skipped");
-        return;
-    };
+    let seqs = sequences().unwrap_or_else(|| panic!("real data missing or unreadable under {}", data_dir().display()));
     let mut c = Calibrator::new(hand_held()).unwrap();
     // recordings one after the other on a common clock (1000 s apart)
     for (k, (name, acc, mag)) in seqs.iter().enumerate() {

@@ -1,6 +1,6 @@
 //! Real data: SphereCalib example 3 (Toth et al., ICRA 2020; MIT licence), 8 scenes of a
 //! ~0.3 m ball seen by camera C1 (1280x1024) and a LiDAR (~19k points per scan).
-//! Data: /work/shared/data/spherecalib (see its SOURCE.txt). Skipped when the data is absent.
+//! Data: ../shared/data/spherecalib beside the repository (see its SOURCE.txt).
 //!
 //! No ground truth: the checks are the ones suggested by the data README: the LiDAR free
 //! radius is ~0.3 m, every projected LiDAR centre lands on the ball (small reprojection
@@ -14,7 +14,10 @@ use calib_sphere::{
 };
 use nalgebra::Vector3;
 
-const DIR: &str = "/work/shared/data/spherecalib/examples/example3";
+/// `../shared/data` beside the repository (CI lays shared/ there).
+fn data_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/spherecalib/examples/example3")
+}
 
 fn load_png(path: &Path) -> Image {
     let img = image::open(path).unwrap().to_rgb8();
@@ -35,12 +38,9 @@ fn load_xyz(path: &Path) -> Sweep {
 }
 
 #[test]
-#[ignore = "reads /work/shared/data (8 real 1280x1024 scenes, slow); run with --ignored"]
+#[ignore = "known gap (issue 5): the image detector rejects all 8 real C1 images; run with --ignored"]
 fn spherecalib_example3_camera_c1() {
-    if !Path::new(DIR).exists() {
-        eprintln!("spherecalib data not found at {DIR}; skipped");
-        return;
-    }
+    let dir = data_dir();
     // Intrinsics of C1 typed from input3C1.mat (fu, fv, u0, v0; MATLAB 1-based, so the
     // 0-based principal point is u0 - 1, v0 - 1). No distortion is given.
     let cam = Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap();
@@ -69,8 +69,8 @@ fn spherecalib_example3_camera_c1() {
     };
     let mut cal = Calibrator::new(cfg, cam).unwrap();
     for s in 1..=8 {
-        let img = load_png(&Path::new(DIR).join(format!("data2D/C1_S{s}.png")));
-        let sweep = load_xyz(&Path::new(DIR).join(format!("data3D/L1_S{s}.xyz")));
+        let img = load_png(&dir.join(format!("data2D/C1_S{s}.png")));
+        let sweep = load_xyz(&dir.join(format!("data3D/L1_S{s}.xyz")));
         let r = cal.push(Observation::Scene { stamp_s: s as f64, image: img, sweeps: vec![sweep] });
         eprintln!("scene {s}: {r:?}");
         if let Some(sc) = cal.scenes().last() {
@@ -117,12 +117,10 @@ fn spherecalib_example3_camera_c1() {
 
 /// LiDAR side alone on the real scans: prints the centre and free radius per scan.
 #[test]
-#[ignore = "reads /work/shared/data; run with --ignored"]
 fn spherecalib_example3_lidar_only() {
     use rand::SeedableRng;
-    if !Path::new(DIR).exists() {
-        return;
-    }
+    let dir = data_dir();
+    assert!(dir.exists(), "real data missing at {}", dir.display());
     let cfg = LidarConfig {
         radius_m: 0.3,
         roi_min_x_m: None,
@@ -133,8 +131,12 @@ fn spherecalib_example3_lidar_only() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut found = 0;
     for s in 1..=8 {
-        let sweep = load_xyz(&Path::new(DIR).join(format!("data3D/L1_S{s}.xyz")));
+        let sweep = load_xyz(&dir.join(format!("data3D/L1_S{s}.xyz")));
         let r = calib_sphere::detect_lidar_sphere(&[sweep], &cfg, &mut rng);
+        if let Ok(d) = &r {
+            // The ball is "about 0.3 m"; the free-radius fit has ~9 mm RMS residuals.
+            assert!((d.free_radius_m - 0.3).abs() < 0.025, "scan {s}: free radius {:.3} m", d.free_radius_m);
+        }
         match &r {
             Ok(d) => {
                 found += 1;
@@ -150,5 +152,6 @@ fn spherecalib_example3_lidar_only() {
             Err(e) => eprintln!("scan {s}: {e}"),
         }
     }
-    assert!(found > 0);
+    // Every scan of example 3 contains the ball.
+    assert_eq!(found, 8);
 }
