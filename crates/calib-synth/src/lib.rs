@@ -5,6 +5,14 @@
 #[cfg(feature = "bag")]
 pub mod basic;
 pub mod imu;
+#[cfg(feature = "bag")]
+pub mod imu_bag;
 pub mod multilidar;
+#[cfg(feature = "bag")]
+pub mod multilidar_bag;
 pub mod perspective;
+#[cfg(feature = "bag")]
+pub mod perspective_bag;
 pub mod sphere;
+#[cfg(feature = "bag")]
+pub mod sphere_bag;

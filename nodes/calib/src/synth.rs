@@ -8,9 +8,30 @@ const SCENARIOS: &[(&str, &str)] = &[(
     "IMU (still, then rotating) + 16-beam LiDAR over ground and a box + mono camera at a checkerboard wall",
 )];
 
+type Writer = fn(&str, &Path, u64, Option<f64>) -> Option<Result<u64, calib_bag::BagError>>;
+
+/// Every scenario module: its list and its writer.
+fn modules() -> [(&'static [(&'static str, &'static str)], Writer); 4] {
+    use calib_synth::{imu_bag, multilidar_bag, perspective_bag, sphere_bag};
+    [
+        (imu_bag::SCENARIOS, imu_bag::write),
+        (sphere_bag::SCENARIOS, sphere_bag::write),
+        (multilidar_bag::SCENARIOS, multilidar_bag::write),
+        (perspective_bag::SCENARIOS, perspective_bag::write),
+    ]
+}
+
+fn all_scenarios() -> Vec<(&'static str, &'static str)> {
+    let mut v: Vec<_> = SCENARIOS.to_vec();
+    for (list, _) in modules() {
+        v.extend_from_slice(list);
+    }
+    v
+}
+
 pub fn list() {
-    for (name, what) in SCENARIOS {
-        println!("{name:12} {what}");
+    for (name, what) in all_scenarios() {
+        println!("{name:24} {what}");
     }
 }
 
@@ -36,11 +57,14 @@ pub fn run(scenario: &str, out: &Path, args: SynthArgs) -> anyhow::Result<()> {
             }
             calib_synth::basic::write_basic(out, &cfg).with_context(|| format!("writing {}", out.display()))?
         }
-        other => {
-            spinner.finish_and_clear();
-            let names: Vec<&str> = SCENARIOS.iter().map(|(n, _)| *n).collect();
-            anyhow::bail!("unknown scenario {other:?}; known: {}", names.join(", "));
-        }
+        other => match modules().iter().find_map(|(_, write)| write(other, out, seed, args.duration_s)) {
+            Some(r) => r.with_context(|| format!("writing {}", out.display()))?,
+            None => {
+                spinner.finish_and_clear();
+                let names: Vec<&str> = all_scenarios().iter().map(|(n, _)| *n).collect();
+                anyhow::bail!("unknown scenario {other:?}; known: {}", names.join(", "));
+            }
+        },
     };
     spinner.finish_and_clear();
     println!("wrote {n} messages to {} (scenario {scenario}, seed {seed})", out.display());

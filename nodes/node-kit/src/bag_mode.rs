@@ -116,6 +116,14 @@ pub(crate) fn run<C: Calibrator>(
     if engine.cal.progress().ready && engine.has_new_data() {
         produced |= solve_and_record(engine, outputs, &result_topic, last_log_time, &solve_time)?;
     }
+    if produced {
+        out.clear();
+        engine.cal.finish_bag(&mut out);
+        for o in out.drain(..) {
+            let t = engine.names.resolve(&o.topic);
+            outputs.record(&t, &o, last_log_time)?;
+        }
+    }
     let stamp = calib_msgs::builtin_interfaces::Time::from_nanos(last_log_time as i64);
     let p = engine.progress(stamp);
     outputs.record_msg(&progress_topic, &p, Qos::DEFAULT, last_log_time)?;

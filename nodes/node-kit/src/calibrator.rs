@@ -3,7 +3,7 @@ use calib_bag::Qos;
 use calib_msgs::arbicalib_msgs::{CalibrationProgress, Provenance};
 use calib_msgs::builtin_interfaces::Time;
 use calib_msgs::geometry_msgs::TransformStamped;
-use calib_msgs::{RosMessage, nav_msgs, sensor_msgs as s, tf2_msgs};
+use calib_msgs::{RosMessage, geometry_msgs as g, nav_msgs, sensor_msgs as s, tf2_msgs};
 use serde::Serialize;
 
 use crate::params::Params;
@@ -20,6 +20,9 @@ pub enum Input {
     CameraInfo(s::CameraInfo),
     Odometry(nav_msgs::Odometry),
     TFMessage(tf2_msgs::TFMessage),
+    PoseStamped(g::PoseStamped),
+    PoseWithCovarianceStamped(g::PoseWithCovarianceStamped),
+    NavSatFix(s::NavSatFix),
 }
 
 /// Which message type an input topic carries.
@@ -34,6 +37,9 @@ pub enum InputKind {
     CameraInfo,
     Odometry,
     TFMessage,
+    PoseStamped,
+    PoseWithCovarianceStamped,
+    NavSatFix,
 }
 
 impl InputKind {
@@ -48,6 +54,9 @@ impl InputKind {
             InputKind::CameraInfo => s::CameraInfo::ROS_NAME,
             InputKind::Odometry => nav_msgs::Odometry::ROS_NAME,
             InputKind::TFMessage => tf2_msgs::TFMessage::ROS_NAME,
+            InputKind::PoseStamped => g::PoseStamped::ROS_NAME,
+            InputKind::PoseWithCovarianceStamped => g::PoseWithCovarianceStamped::ROS_NAME,
+            InputKind::NavSatFix => s::NavSatFix::ROS_NAME,
         }
     }
 }
@@ -64,6 +73,9 @@ impl Input {
             Input::CameraInfo(m) => m.header.stamp,
             Input::Odometry(m) => m.header.stamp,
             Input::TFMessage(m) => m.transforms.first()?.header.stamp,
+            Input::PoseStamped(m) => m.header.stamp,
+            Input::PoseWithCovarianceStamped(m) => m.header.stamp,
+            Input::NavSatFix(m) => m.header.stamp,
         })
     }
     /// Decode a bag message of `kind`.
@@ -77,6 +89,9 @@ impl Input {
             InputKind::CameraInfo => Input::CameraInfo(m.decode()?),
             InputKind::Odometry => Input::Odometry(m.decode()?),
             InputKind::TFMessage => Input::TFMessage(m.decode()?),
+            InputKind::PoseStamped => Input::PoseStamped(m.decode()?),
+            InputKind::PoseWithCovarianceStamped => Input::PoseWithCovarianceStamped(m.decode()?),
+            InputKind::NavSatFix => Input::NavSatFix(m.decode()?),
         })
     }
 }
@@ -162,17 +177,25 @@ pub struct Outgoing {
     pub cdr: Vec<u8>,
     /// QoS offered.
     pub qos: Qos,
+    /// Log time to record it at in `output.mcap` (default: the time it was produced). Used
+    /// for streams regenerated after a bag-mode solve, e.g. the corrected data of the whole bag.
+    pub log_time_ns: Option<u64>,
 }
 
 impl Outgoing {
     /// Encode `msg` for `topic`.
     pub fn new<T: Serialize + RosMessage>(topic: &str, msg: &T, qos: Qos) -> anyhow::Result<Self> {
         let cdr = calib_bag::cdr::encode(msg).map_err(|e| anyhow::anyhow!("encoding {}: {e}", T::ROS_NAME))?;
-        Ok(Outgoing { topic: topic.into(), type_name: T::ROS_NAME, cdr, qos })
+        Ok(Outgoing { topic: topic.into(), type_name: T::ROS_NAME, cdr, qos, log_time_ns: None })
     }
     /// A stream (reliable, volatile, keep last 10), e.g. a corrected sensor stream.
     pub fn stream<T: Serialize + RosMessage>(topic: &str, msg: &T) -> anyhow::Result<Self> {
         Self::new(topic, msg, Qos::DEFAULT)
+    }
+    /// Record this message at `ns` (nanoseconds since the epoch) in `output.mcap`.
+    pub fn at_nanos(mut self, ns: u64) -> Self {
+        self.log_time_ns = Some(ns);
+        self
     }
     /// A latched output (reliable, transient_local, depth 1), e.g. calibrated camera_info.
     pub fn latched<T: Serialize + RosMessage>(topic: &str, msg: &T) -> anyhow::Result<Self> {
@@ -227,6 +250,10 @@ pub trait Calibrator: Send + 'static {
     fn progress(&self) -> CalibrationProgress;
     /// Solve on everything accepted so far (runs off the async executor).
     fn solve(&mut self, ctx: &SolveContext) -> anyhow::Result<Solved<Self::Result>>;
+    /// Bag mode only, after the final successful solve: messages regenerated for the whole bag
+    /// with the final calibration (e.g. corrected sensor streams, with [`Outgoing::at_nanos`] set
+    /// to each input's log time). They are recorded into `output.mcap`. Default: none.
+    fn finish_bag(&mut self, _out: &mut Vec<Outgoing>) {}
     /// Topic of the latched result.
     fn result_topic(&self) -> String {
         "~/result".into()

@@ -308,7 +308,8 @@ impl Outputs {
     pub fn record(&mut self, topic: &str, o: &Outgoing, log_time_ns: u64) -> anyhow::Result<()> {
         if let Some(w) = self.recorder.as_mut() {
             w.add_topic(topic, o.type_name, o.qos)?;
-            w.write_raw(topic, log_time_ns, log_time_ns, &o.cdr)?;
+            let t = o.log_time_ns.unwrap_or(log_time_ns);
+            w.write_raw(topic, t, t, &o.cdr)?;
             self.recorded += 1;
         }
         Ok(())

@@ -245,6 +245,20 @@ pub(crate) async fn run<C: Calibrator>(
             InputKind::TFMessage => {
                 spawn_input::<calib_msgs::tf2_msgs::TFMessage>(&mut node, t, k, q, i, tx, c, Input::TFMessage)?
             }
+            InputKind::PoseStamped => {
+                spawn_input::<calib_msgs::geometry_msgs::PoseStamped>(&mut node, t, k, q, i, tx, c, Input::PoseStamped)?
+            }
+            InputKind::PoseWithCovarianceStamped => spawn_input::<calib_msgs::geometry_msgs::PoseWithCovarianceStamped>(
+                &mut node,
+                t,
+                k,
+                q,
+                i,
+                tx,
+                c,
+                Input::PoseWithCovarianceStamped,
+            )?,
+            InputKind::NavSatFix => spawn_input::<s::NavSatFix>(&mut node, t, k, q, i, tx, c, Input::NavSatFix)?,
         }
         log::info!("subscribed {} [{}] {:?}", resolved[i], spec.kind.ros_name(), spec.qos);
     }
