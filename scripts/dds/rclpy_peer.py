@@ -13,6 +13,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import Imu, Image, PointCloud2, PointField
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 NODE, NS = "example_calibrator", "/"
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 400
@@ -53,6 +54,12 @@ check("param_set", r is not None and r.results[0].successful, str(r.results[0].r
 r = call(pc.set_parameters([Parameter("gravity_m_s2", value=20.0)]))
 check("param_set_out_of_range_refused", r is not None and not r.results[0].successful, str(r.results[0].reason if r else None))
 
+# The solve service before any data: answered, with the reason there is no result.
+solve = node.create_client(Trigger, f"/{NODE}/solve")
+check("solve_service", solve.wait_for_service(timeout_sec=10.0))
+r = call(solve.call_async(Trigger.Request()))
+check("solve_not_ready", r is not None and not r.success and "not ready" in r.message, repr(r.message if r else None))
+
 t0 = node.get_clock().now().nanoseconds
 def imu(i, gx=0.01):
     m = Imu()
@@ -75,7 +82,27 @@ for i in range(N):
         pc_pub.publish(pcm)
     rclpy.spin_once(node, timeout_sec=0.004)
 print(f"peer: published {N} imu", flush=True)
-time.sleep(2.0)
+
+# Well-formed point clouds (x, y, z, intensity float32; 2000 points each) from rclpy: the node
+# decodes and counts them (reported in the result's notes after the next solve).
+import struct
+def cloud(k):
+    m = PointCloud2()
+    m.header.frame_id = "lidar"
+    ns = t0 + int((N + k) * 5e6)
+    m.header.stamp.sec, m.header.stamp.nanosec = ns // 10**9, ns % 10**9
+    m.height, m.width, m.point_step = 1, 2000, 16
+    m.row_step, m.is_dense = 16 * 2000, True
+    m.fields = [PointField(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate(["x", "y", "z", "intensity"])]
+    m.data = b"".join(struct.pack("<4f", math.cos(i * 0.01) * 5, math.sin(i * 0.01) * 5, 0.1 * k, 1.0) for i in range(2000))
+    return m
+for k in range(3):
+    pc_pub.publish(cloud(k))
+    rclpy.spin_once(node, timeout_sec=0.05)
+time.sleep(1.0)
+r = call(solve.call_async(Trigger.Request()))
+check("solve_service_result", r is not None and r.success and len(r.message) > 0, repr(r.message if r else None))
+time.sleep(1.0)
 
 # Late joiner: the result was published during the stream above. arbicalib_msgs has no Python
 # wheel, so the check uses the node's standard-typed latched output ~/gyro_bias

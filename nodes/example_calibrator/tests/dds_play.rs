@@ -1,4 +1,4 @@
-//! `play` of a bag into the live node gives the same result as `--bag` on the same bag, and a
+//! `calib play` of a bag into the live node gives the same result as `--bag` on the same bag, and a
 //! late-joining Cyclone DDS reader still receives /tf_static. Loopback-only netns; skipped when
 //! unshare or the Python venv (cyclonedds) is missing unless ARBICALIB_REQUIRE_DDS=1.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // helpers outside #[test] fns
@@ -17,6 +17,17 @@ fn python() -> Option<PathBuf> {
 fn skip(why: &str) {
     assert!(std::env::var_os("ARBICALIB_REQUIRE_DDS").is_none(), "DDS test required but {why}");
     eprintln!("SKIPPED: {why}");
+}
+
+/// The `calib` CLI binary, built beside this package's binaries by `cargo test --workspace`.
+fn calib_bin() -> PathBuf {
+    let p = Path::new(env!("CARGO_BIN_EXE_example_calibrator")).with_file_name("calib");
+    assert!(
+        p.is_file(),
+        "{} not built: run the workspace tests (cargo test --workspace) or cargo build -p calib",
+        p.display()
+    );
+    p
 }
 
 fn values(dir: &Path) -> Vec<f64> {
@@ -49,7 +60,7 @@ fn play_into_live_node_matches_bag_mode_and_cyclone_gets_tf_static() {
         .args(["unshare", "-n", "bash"])
         .arg(&script)
         .arg(env!("CARGO_BIN_EXE_example_calibrator"))
-        .arg(env!("CARGO_BIN_EXE_example_play"))
+        .arg(calib_bin())
         .arg(&bag)
         .arg(&live_out)
         .arg(&py)

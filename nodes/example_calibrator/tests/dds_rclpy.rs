@@ -8,7 +8,8 @@ use std::process::Command;
 fn venv_python() -> Option<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let py = std::env::var_os("ARBICALIB_PYTHON").map(PathBuf::from).unwrap_or(root.join(".venv/bin/python"));
-    let ok = Command::new(&py).args(["-c", "import rclpy, sensor_msgs, geometry_msgs, diagnostic_msgs"]).output();
+    let ok =
+        Command::new(&py).args(["-c", "import rclpy, sensor_msgs, geometry_msgs, diagnostic_msgs, std_srvs"]).output();
     ok.ok().filter(|o| o.status.success()).map(|_| py)
 }
 
@@ -44,6 +45,9 @@ fn rclpy_peer_feeds_node_lists_sets_params_and_gets_latched_result() {
         "param_get",
         "param_set",
         "param_set_out_of_range_refused",
+        "solve_service",
+        "solve_not_ready",
+        "solve_service_result",
         "late_joiner_latched",
         "diagnostics",
         "result_publisher_latched",
@@ -57,6 +61,9 @@ fn rclpy_peer_feeds_node_lists_sets_params_and_gets_latched_result() {
     // Bad inputs over DDS were counted and the node kept running to a result.
     let y = std::fs::read_to_string(out.join("result.yaml")).unwrap();
     assert!(y.contains("source: 0"), "{y}");
+    // The three well-formed PointCloud2 messages rclpy published were decoded (the malformed
+    // one was not).
+    assert!(y.contains("3 point clouds validated"), "{y}");
     let log = std::fs::read_to_string(dir.path().join("out.node.log")).unwrap_or_default();
     for r in ["non_finite", "time_backwards", "image_too_short", "cloud_missing_field"] {
         assert!(log.contains(r), "{r} not reported:\n{log}");

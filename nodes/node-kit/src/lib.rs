@@ -13,8 +13,9 @@
 //!   `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST` ([`make_context`]);
 //! - the loop: inputs (best-effort sensor subscriptions, or a bag read as fast as possible)
 //!   -> bounded queue (drops counted) -> estimator thread (push, progress, solve when ready and
-//!   again when the accepted count grew by `resolve_growth`, and on any message on
-//!   `~/trigger`) -> outputs;
+//!   again when the accepted count grew by `resolve_growth`, on a `std_srvs/Trigger` call of
+//!   `~/solve` (answered with the solve's summary or why there is none), and on any message
+//!   on `~/trigger`) -> outputs;
 //! - outputs: the result latched (reliable + transient_local, depth 1) on `~/result`,
 //!   `/tf_static` (all transforms in one TFMessage), `~/progress` (CalibrationProgress at
 //!   `progress_rate_hz`), `/diagnostics` (OK / WARN / ERROR / STALE with reasons: silent
@@ -37,7 +38,8 @@ mod engine;
 mod live;
 pub mod params;
 pub mod play;
-mod raw;
+pub mod raw;
+pub mod srv;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -209,7 +211,7 @@ where
             stale_timeout: Duration::from_secs_f64(s.params.f64("stale_timeout_s")),
             progress_period: Duration::from_secs_f64(1.0 / s.params.f64("progress_rate_hz")),
         };
-        let r = live::run(engine, outputs, node, params_rx, cfg).await;
+        let r = live::run(engine, outputs, node, ctx.domain_participant(), params_rx, cfg).await;
         drop(ctx);
         r.map(|_| true)
     })

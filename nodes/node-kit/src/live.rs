@@ -18,8 +18,13 @@ use crate::params::Params;
 use crate::raw::{RawCdrBody, name, qos_profile, type_name};
 
 enum Ctl {
-    Tick { stamp: Time, silent: Vec<String>, stale: bool },
-    Trigger,
+    Tick {
+        stamp: Time,
+        silent: Vec<String>,
+        stale: bool,
+    },
+    /// A solve request; the reply (success, message) goes to the sender when there is one.
+    Trigger(Option<tokio::sync::oneshot::Sender<(bool, String)>>),
     Params(Params),
     Shutdown,
 }
@@ -102,9 +107,20 @@ fn worker<C: Calibrator>(
                     ];
                     send(&mut outputs, v, t)?;
                 }
-                Ctl::Trigger => {
+                Ctl::Trigger(reply) => {
                     log::info!("solve requested");
-                    produced |= do_solve(&mut engine, &mut outputs, log_ns(&clock))?;
+                    let p = engine.cal.progress();
+                    let answer = if !p.ready {
+                        (false, format!("not ready: {}", p.status))
+                    } else if do_solve(&mut engine, &mut outputs, log_ns(&clock))? {
+                        produced = true;
+                        (true, engine.last_summary.clone().unwrap_or_default())
+                    } else {
+                        (false, format!("solve failed: {}", engine.solve_error.clone().unwrap_or_default()))
+                    };
+                    if let Some(r) = reply {
+                        let _ = r.send(answer);
+                    }
                 }
                 Ctl::Params(p) => {
                     if let Err(e) = engine.cal.reconfigure(&p) {
@@ -169,7 +185,12 @@ where
     T: serde::de::DeserializeOwned + Send + 'static,
 {
     let profile = qos_profile(match qos {
-        InputQos::Sensor => Qos { depth: 100, ..Qos::SENSOR },
+        // Reader history holds whole samples: deep for small high-rate messages (1 kHz IMU),
+        // shallow for megabyte clouds and images (100 x 4 MB clouds would be 400 MB of cache).
+        InputQos::Sensor => {
+            let big = matches!(kind, InputKind::PointCloud2 | InputKind::Image | InputKind::CompressedImage);
+            Qos { depth: if big { 10 } else { 100 }, ..Qos::SENSOR }
+        }
         InputQos::Latched => Qos::LATCHED,
     });
     let t = node.create_topic(&name(topic)?, type_name(kind.ros_name())?, &profile).map_err(|e| anyhow!("{e:?}"))?;
@@ -204,11 +225,56 @@ where
     Ok(())
 }
 
+/// Why a topic that should carry data is silent, from the DDS writers discovered on it: none,
+/// writers of another type, writers whose QoS cannot match ours (named), or compatible writers
+/// that send nothing.
+fn writers_report(
+    dp: &ros2_client::dds::rustdds::DomainParticipant,
+    topic: &str,
+    kind: InputKind,
+    qos: InputQos,
+) -> String {
+    use ros2_client::ros2::policy::{Durability, Reliability};
+    let dds_topic = format!("rt/{}", topic.trim_start_matches('/'));
+    let want_type = type_name(kind.ros_name()).map(|t| t.dds_msg_type()).unwrap_or_default();
+    let writers: Vec<_> =
+        dp.discovered_writers().into_iter().filter(|w| w.publication_topic_data.topic_name == dds_topic).collect();
+    if writers.is_empty() {
+        return "no publisher discovered".into();
+    }
+    let mut problems = Vec::new();
+    for w in &writers {
+        let d = &w.publication_topic_data;
+        if d.type_name != want_type {
+            problems.push(format!("a publisher offers type {} but this input is {}", d.type_name, kind.ros_name()));
+            continue;
+        }
+        if qos == InputQos::Latched {
+            if matches!(d.reliability, None | Some(Reliability::BestEffort)) {
+                problems.push("QoS mismatch: a publisher offers best effort, this input requests reliable".to_string());
+            }
+            if matches!(d.durability, None | Some(Durability::Volatile)) {
+                problems.push(
+                    "QoS mismatch: a publisher offers volatile, this input requests transient_local (latched)"
+                        .to_string(),
+                );
+            }
+        }
+    }
+    if problems.is_empty() {
+        format!("{} publisher(s) with matching type and QoS discovered, but nothing received", writers.len())
+    } else {
+        problems.dedup();
+        format!("{} publisher(s) discovered: {}", writers.len(), problems.join("; "))
+    }
+}
+
 /// Run live until SIGINT / SIGTERM. Returns whether a result was produced.
 pub(crate) async fn run<C: Calibrator>(
     engine: Engine<C>,
     outputs: Outputs,
     mut node: Node,
+    dp: ros2_client::dds::rustdds::DomainParticipant,
     params_rx: std::sync::mpsc::Receiver<Params>,
     cfg: LiveConfig,
 ) -> Result<bool> {
@@ -248,16 +314,18 @@ pub(crate) async fn run<C: Calibrator>(
             InputKind::PoseStamped => {
                 spawn_input::<calib_msgs::geometry_msgs::PoseStamped>(&mut node, t, k, q, i, tx, c, Input::PoseStamped)?
             }
-            InputKind::PoseWithCovarianceStamped => spawn_input::<calib_msgs::geometry_msgs::PoseWithCovarianceStamped>(
-                &mut node,
-                t,
-                k,
-                q,
-                i,
-                tx,
-                c,
-                Input::PoseWithCovarianceStamped,
-            )?,
+            InputKind::PoseWithCovarianceStamped => {
+                spawn_input::<calib_msgs::geometry_msgs::PoseWithCovarianceStamped>(
+                    &mut node,
+                    t,
+                    k,
+                    q,
+                    i,
+                    tx,
+                    c,
+                    Input::PoseWithCovarianceStamped,
+                )?
+            }
             InputKind::NavSatFix => spawn_input::<s::NavSatFix>(&mut node, t, k, q, i, tx, c, Input::NavSatFix)?,
         }
         log::info!("subscribed {} [{}] {:?}", resolved[i], spec.kind.ros_name(), spec.qos);
@@ -300,13 +368,27 @@ pub(crate) async fn run<C: Calibrator>(
                 let st = sub.async_stream();
                 futures::pin_mut!(st);
                 while let Some(r) = st.next().await {
-                    if r.is_ok() && tx.send(Ctl::Trigger).is_err() {
+                    if r.is_ok() && tx.send(Ctl::Trigger(None)).is_err() {
                         break;
                     }
                 }
             })
         });
     }
+    // Trigger service: std_srvs/Trigger on ~/solve runs a solve now and answers with its summary
+    // (or why there is none).
+    let solve_srv = {
+        let srv_name = engine.names.resolve("~/solve");
+        node.create_server::<crate::srv::TriggerRequest, crate::srv::TriggerResponse>(
+            ros2_client::ServiceMapping::Enhanced,
+            &name(&srv_name)?,
+            &ros2_client::ServiceTypeName::new("std_srvs", "Trigger"),
+            qos_profile(Qos { depth: 10, ..Qos::DEFAULT }),
+            qos_profile(Qos { depth: 10, ..Qos::DEFAULT }),
+        )
+        .map_err(|e| anyhow!("creating service {srv_name}: {e:?}"))?
+    };
+    let srv_ctl = ctl_tx.clone();
     let names = engine.names.clone();
     let worker_clock = clock.clone();
     let worker_counters = counters.clone();
@@ -320,8 +402,26 @@ pub(crate) async fn run<C: Calibrator>(
     let started = Instant::now();
     let mut last_count = vec![(0u64, Instant::now()); specs.len()];
     log::info!("{} running (live); Ctrl-C to finish and write results", names.fully_qualified());
+    let req_stream = solve_srv.receive_request_stream();
+    futures::pin_mut!(req_stream);
+    let mut pending = futures::stream::FuturesUnordered::new();
     loop {
         tokio::select! {
+            Some(r) = req_stream.next() => match r {
+                Ok((id, _req)) => {
+                    let (tx, rx) = tokio::sync::oneshot::channel();
+                    if srv_ctl.send(Ctl::Trigger(Some(tx))).is_ok() {
+                        pending.push(async move { (id, rx.await) });
+                    }
+                }
+                Err(e) => log::warn!("~/solve request error: {e:?}"),
+            },
+            Some((id, answer)) = pending.next(), if !pending.is_empty() => {
+                let (success, message) = answer.unwrap_or((false, "calibrator stopped".into()));
+                if let Err(e) = solve_srv.async_send_response(id, crate::srv::TriggerResponse { success, message }).await {
+                    log::warn!("~/solve response error: {e:?}");
+                }
+            }
             _ = tokio::signal::ctrl_c() => { log::info!("SIGINT: finishing"); break; }
             _ = sigterm.recv() => { log::info!("SIGTERM: finishing"); break; }
             Some(v) = pub_rx.recv() => publish_all(&mut node, &mut publishers, v).await,
@@ -339,10 +439,7 @@ pub(crate) async fn run<C: Calibrator>(
                     if n != last_count[i].0 { last_count[i] = (n, Instant::now()); }
                     let quiet = last_count[i].1.elapsed();
                     if spec.required && quiet >= cfg.stale_timeout {
-                        let pubs = node.publisher_count(&resolved[i]);
-                        let why = if pubs == 0 { "no publisher discovered".to_string() } else {
-                            format!("{pubs} publisher(s) discovered but nothing received: QoS or type mismatch? (we request {:?}, type {})", spec.qos, spec.kind.ros_name())
-                        };
+                        let why = writers_report(&dp, &resolved[i], spec.kind, spec.qos);
                         silent.push(format!("no data on {} for {:.0} s: {why}", resolved[i], quiet.as_secs_f64()));
                     }
                 }

@@ -1,4 +1,5 @@
-//! Publishing already-encoded CDR through a typed ros2-client Publisher.
+//! DDS helpers: publishing already-encoded CDR through a typed ros2-client Publisher, QoS and
+//! name conversion (used by node-kit, `calib play` and the DDS benchmarks).
 use serde::ser::SerializeTuple;
 use serde::{Serialize, Serializer};
 

@@ -1,0 +1,22 @@
+//! Service types node-kit serves. ros2-client's service API needs its own `Message` trait,
+//! which can only be implemented for types of this crate (orphan rule), so they live here.
+use serde::{Deserialize, Serialize};
+
+/// std_srvs/srv/Trigger_Request (an empty request: rosidl adds one uint8 member).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerRequest {
+    /// Placeholder rosidl generates for empty structures.
+    pub structure_needs_at_least_one_member: u8,
+}
+
+/// std_srvs/srv/Trigger_Response.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TriggerResponse {
+    /// Whether a result was produced.
+    pub success: bool,
+    /// The solve's summary, or why there is no result.
+    pub message: String,
+}
+
+impl ros2_client::Message for TriggerRequest {}
+impl ros2_client::Message for TriggerResponse {}
