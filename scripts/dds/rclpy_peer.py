@@ -31,6 +31,16 @@ def check(name, ok, detail=""):
 
 ok = spin_until(lambda: (NODE, NS) in node.get_node_names_and_namespaces(), 20)
 check("graph_visible", ok)
+
+# A publisher of the wrong type on the node's required input: the node's diagnostics must name
+# the mismatch (not just stay silent).
+from diagnostic_msgs.msg import DiagnosticArray
+wrong = node.create_publisher(String, "/imu/data_raw", 10)
+early = []
+dsub = node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: early.extend(s.message for s in m.status), 10)
+ok = spin_until(lambda: any("offers type" in m for m in early), 15)
+check("type_mismatch_reported", ok, repr([m for m in early if "offers type" in m][:1] or early[-1:]))
+node.destroy_publisher(wrong); node.destroy_subscription(dsub)
 pub = node.create_publisher(Imu, "/imu/data_raw", QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 img_pub = node.create_publisher(Image, "/camera/image_raw", 10)
 pc_pub = node.create_publisher(PointCloud2, "/points", 10)

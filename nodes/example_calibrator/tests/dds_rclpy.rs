@@ -39,6 +39,7 @@ fn rclpy_peer_feeds_node_lists_sets_params_and_gets_latched_result() {
     let text = format!("{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     for c in [
         "graph_visible",
+        "type_mismatch_reported",
         "matched",
         "param_services",
         "param_list",
