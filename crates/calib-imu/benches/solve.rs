@@ -1,6 +1,6 @@
 //! Full solve for M = 24 and M = 96 reduced sets (n = 100), and static-set detection +
 //! reduction of 10^6 raw samples (accelerometer + magnetometer at 100 Hz each).
-use calib_imu::{Calibrator, Config, DetectionConfig, SetStats, TimedVector, detect_sets};
+use calib_imu::{Calibrator, Config, DetectionConfig, Observation, SetStats, TimedVector, detect_sets};
 use calib_synth::imu::{ImuScenario, generate_recording, generate_sets};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -40,5 +40,51 @@ fn bench_reduce(c: &mut Criterion) {
     c.bench_function("detect_reduce_1e6_samples", |b| b.iter(|| black_box(detect_sets(&a, &m, &[], &cfg))));
 }
 
-criterion_group!(benches, bench_solve, bench_reduce);
+/// What the live node does per second of data at 1 kHz Imu (accel + gyro) + 100 Hz
+/// MagneticField: push every sample and ask for progress after every message (node-kit's ready
+/// check), on top of a recording that already holds 24 sets.
+fn bench_live(c: &mut Criterion) {
+    let mut sc = ImuScenario::benign(25, 300);
+    sc.accel_rate_hz = 1000.0;
+    sc.mag_rate_hz = 100.0;
+    let rec = generate_recording(&sc, 3);
+    let split = rec.truth.holds_s[24].0 - 1.0;
+    let mut warm = Calibrator::new(Config::default()).unwrap_or_else(|_| unreachable!());
+    let mut obs: Vec<(f64, u8, nalgebra::Vector3<f64>)> = rec
+        .accel
+        .iter()
+        .map(|&(t, v)| (t, 0u8, v))
+        .chain(rec.gyro.iter().map(|&(t, v)| (t, 1u8, v)))
+        .chain(rec.mag.iter().map(|&(t, v)| (t, 2u8, v)))
+        .collect();
+    obs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let to_obs = |&(t, k, v): &(f64, u8, nalgebra::Vector3<f64>)| match k {
+        0 => Observation::accel(t, v),
+        1 => Observation::gyro(t, v),
+        _ => Observation::mag(t, v),
+    };
+    let (before, after): (Vec<_>, Vec<_>) = obs.iter().partition(|o| o.0 < split);
+    for o in &before {
+        let _ = warm.push(to_obs(o));
+    }
+    let second: Vec<_> = after.iter().filter(|o| o.0 < split + 1.0).copied().collect();
+    eprintln!("live bench: {} sets before, {} samples in the timed second", warm.progress().sets, second.len());
+    c.bench_function("live_1s_of_1khz_imu_100hz_mag", |b| {
+        b.iter_batched(
+            || warm.clone(),
+            |mut cal| {
+                for o in &second {
+                    let _ = cal.push(to_obs(o));
+                    if o.1 != 1 {
+                        black_box(cal.progress());
+                    }
+                }
+                cal
+            },
+            criterion::BatchSize::LargeInput,
+        )
+    });
+}
+
+criterion_group!(benches, bench_solve, bench_reduce, bench_live);
 criterion_main!(benches);

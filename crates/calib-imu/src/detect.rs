@@ -180,6 +180,7 @@ pub struct Candidate {
     pub outcome: Result<SetStats, SetRejection>,
 }
 
+#[derive(Clone, Debug)]
 struct WindowStats {
     mean_a: Vector3<f64>,
     mean_m: Vector3<f64>,
@@ -201,6 +202,117 @@ fn range(v: &[TimedVector], t0: f64, t1: f64) -> (usize, usize) {
     (v.partition_point(|s| s.t_s < t0), v.partition_point(|s| s.t_s < t1))
 }
 
+/// Incremental static-set detector: the same windows and decisions as [`detect_sets`], advanced
+/// as samples arrive, so progress costs O(new samples) instead of O(all samples).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Scanner {
+    ia: usize,
+    im: usize,
+    ig: usize,
+    prev_w: Option<f64>,
+    /// the open run: (start time, end time, first window statistics)
+    run: Option<(f64, f64, WindowStats)>,
+    /// Closed candidates, in time order.
+    pub done: Vec<Candidate>,
+}
+
+impl Scanner {
+    fn close(&mut self, accel: &[TimedVector], mag: &[TimedVector], cfg: &DetectionConfig) {
+        if let Some((t0, t1, _)) = self.run.take() {
+            self.done.push(finish(accel, mag, t0, t1, cfg));
+        }
+    }
+
+    /// Process every complete window of the sorted streams (all of them when `flush`, which
+    /// also closes the open run). The gyroscope stream may be empty.
+    pub fn advance(
+        &mut self,
+        accel: &[TimedVector],
+        mag: &[TimedVector],
+        gyro: &[TimedVector],
+        cfg: &DetectionConfig,
+        flush: bool,
+    ) {
+        let Some(first) = accel.first() else {
+            return;
+        };
+        let last_a = accel.last().map_or(f64::NEG_INFINITY, |s| s.t_s);
+        // A window is decided once every stream has a sample past its end. The magnetometer is
+        // waited for even when silent (its samples may be pushed after the accelerometer's);
+        // a missing gyroscope only drops the rate check. A stalled stream leaves the work to
+        // the flush of `Calibrator::progress` / `solve`, which stays correct.
+        let reached = |s: &[TimedVector], t1: f64| s.last().is_some_and(|l| l.t_s >= t1);
+        let min_window = 3usize;
+        // two-pointer sweeps keep the whole pass O(N); windows without accelerometer samples are
+        // skipped (a time jump cannot make the loop long) and close the open set
+        while self.ia < accel.len() {
+            let w = ((accel[self.ia].t_s - first.t_s) / cfg.window_s).floor();
+            // round-off can land a sample of window p back in p: windows only move forward
+            let w = match self.prev_w {
+                Some(p) if w <= p => p + 1.0,
+                _ => w,
+            };
+            let t0 = first.t_s + w * cfg.window_s;
+            let t1 = t0 + cfg.window_s;
+            if !flush && !(last_a >= t1 && reached(mag, t1) && (gyro.is_empty() || reached(gyro, t1))) {
+                return;
+            }
+            if self.prev_w.is_some_and(|p| w != p + 1.0) {
+                self.close(accel, mag, cfg);
+            }
+            self.prev_w = Some(w);
+            let a0 = self.ia;
+            while self.ia < accel.len() && accel[self.ia].t_s < t1 {
+                self.ia += 1;
+            }
+            if self.ia == a0 {
+                // round-off put the sample on the window edge: consume it so the loop advances
+                self.ia += 1;
+            }
+            while self.im < mag.len() && mag[self.im].t_s < t0 {
+                self.im += 1;
+            }
+            let m0 = self.im;
+            while self.im < mag.len() && mag[self.im].t_s < t1 {
+                self.im += 1;
+            }
+            while self.ig < gyro.len() && gyro[self.ig].t_s < t0 {
+                self.ig += 1;
+            }
+            let g0 = self.ig;
+            while self.ig < gyro.len() && gyro[self.ig].t_s < t1 {
+                self.ig += 1;
+            }
+            let (wa, wm, wg) = (&accel[a0..self.ia], &mag[m0..self.im], &gyro[g0..self.ig]);
+            let still = wa.len() >= min_window
+                && wm.len() >= 2
+                && axis_std_max(wa) <= cfg.accel_still_std_m_s2
+                && axis_std_max(wm) <= cfg.mag_still_std_t
+                && wg.iter().all(|s| s.v.norm() <= cfg.gyro_still_rad_s);
+            if !still {
+                self.close(accel, mag, cfg);
+                continue;
+            }
+            let ws = WindowStats { mean_a: mean_of(wa), mean_m: mean_of(wm) };
+            match &mut self.run {
+                Some((_, end, first_w))
+                    if (ws.mean_a - first_w.mean_a).amax() <= cfg.accel_drift_m_s2
+                        && (ws.mean_m - first_w.mean_m).amax() <= cfg.mag_drift_t =>
+                {
+                    *end = t1;
+                }
+                _ => {
+                    self.close(accel, mag, cfg);
+                    self.run = Some((t0, t1, ws));
+                }
+            }
+        }
+        if flush {
+            self.close(accel, mag, cfg);
+        }
+    }
+}
+
 /// Find the static sets of sorted streams. The gyroscope stream may be empty.
 pub fn detect_sets(
     accel: &[TimedVector],
@@ -208,83 +320,9 @@ pub fn detect_sets(
     gyro: &[TimedVector],
     cfg: &DetectionConfig,
 ) -> Vec<Candidate> {
-    let mut out = Vec::new();
-    let Some(first) = accel.first() else {
-        return out;
-    };
-    let min_window = 3usize;
-    // the open run: (start time, end time, first window statistics)
-    let mut run: Option<(f64, f64, WindowStats)> = None;
-    let close = |run: &mut Option<(f64, f64, WindowStats)>, out: &mut Vec<Candidate>| {
-        if let Some((t0, t1, _)) = run.take() {
-            out.push(finish(accel, mag, t0, t1, cfg));
-        }
-    };
-    // two-pointer sweeps keep the whole pass O(N); windows without accelerometer samples are
-    // skipped (a time jump cannot make the loop long) and close the open set
-    let (mut ia, mut im, mut ig) = (0usize, 0usize, 0usize);
-    let mut prev_w: Option<f64> = None;
-    while ia < accel.len() {
-        let w = ((accel[ia].t_s - first.t_s) / cfg.window_s).floor();
-        // round-off can land a sample of window p back in p: windows only move forward
-        let w = match prev_w {
-            Some(p) if w <= p => p + 1.0,
-            _ => w,
-        };
-        if prev_w.is_some_and(|p| w != p + 1.0) {
-            close(&mut run, &mut out);
-        }
-        prev_w = Some(w);
-        let t0 = first.t_s + w * cfg.window_s;
-        let t1 = t0 + cfg.window_s;
-        let a0 = ia;
-        while ia < accel.len() && accel[ia].t_s < t1 {
-            ia += 1;
-        }
-        if ia == a0 {
-            // round-off put the sample on the window edge: consume it so the loop advances
-            ia += 1;
-        }
-        while im < mag.len() && mag[im].t_s < t0 {
-            im += 1;
-        }
-        let m0 = im;
-        while im < mag.len() && mag[im].t_s < t1 {
-            im += 1;
-        }
-        while ig < gyro.len() && gyro[ig].t_s < t0 {
-            ig += 1;
-        }
-        let g0 = ig;
-        while ig < gyro.len() && gyro[ig].t_s < t1 {
-            ig += 1;
-        }
-        let (wa, wm, wg) = (&accel[a0..ia], &mag[m0..im], &gyro[g0..ig]);
-        let still = wa.len() >= min_window
-            && wm.len() >= 2
-            && axis_std_max(wa) <= cfg.accel_still_std_m_s2
-            && axis_std_max(wm) <= cfg.mag_still_std_t
-            && wg.iter().all(|s| s.v.norm() <= cfg.gyro_still_rad_s);
-        if !still {
-            close(&mut run, &mut out);
-            continue;
-        }
-        let ws = WindowStats { mean_a: mean_of(wa), mean_m: mean_of(wm) };
-        match &mut run {
-            Some((_, end, first_w))
-                if (ws.mean_a - first_w.mean_a).amax() <= cfg.accel_drift_m_s2
-                    && (ws.mean_m - first_w.mean_m).amax() <= cfg.mag_drift_t =>
-            {
-                *end = t1;
-            }
-            _ => {
-                close(&mut run, &mut out);
-                run = Some((t0, t1, ws));
-            }
-        }
-    }
-    close(&mut run, &mut out);
-    out
+    let mut s = Scanner::default();
+    s.advance(accel, mag, gyro, cfg, true);
+    s.done
 }
 
 fn finish(accel: &[TimedVector], mag: &[TimedVector], t0: f64, t1: f64, cfg: &DetectionConfig) -> Candidate {

@@ -53,6 +53,7 @@ pub use model::NoiseModel;
 use calib_core::geodesic::CoverageMask;
 use calib_core::lm::Termination as LmTermination;
 use calib_core::stats;
+use detect::Scanner;
 use model::{Fit, Options, WorkSet, field_dir};
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen, UnitQuaternion, Vector3};
 
@@ -332,6 +333,10 @@ pub enum Refusal {
         spread_deg: f64,
         /// required (deg)
         required_deg: f64,
+        /// body axis (0 x, 1 y, 2 z) closest to the cap's centre: its gain is not observable
+        axis: usize,
+        /// whether the cap is centred on that axis pointing up (+) or down (-)
+        up: bool,
     },
     /// All gravity directions lie near one plane (rotation about a single axis).
     GravityCoplanar {
@@ -380,11 +385,19 @@ impl std::fmt::Display for Refusal {
             Refusal::TooFewSets { found, required } => {
                 write!(f, "only {found} static sets (need >= {required}): hold the sensor still in more orientations")
             }
-            Refusal::TiltLimited { spread_deg, required_deg } => write!(
-                f,
-                "all sets within {spread_deg:.0} degrees of one direction (need > {required_deg:.0}): \
-                 accelerometer gain along that axis not observable; tilt further, including upside down"
-            ),
+            Refusal::TiltLimited { spread_deg, required_deg, axis, up } => {
+                let name = ["x", "y", "z"][(*axis).min(2)];
+                let pose = if *axis == 2 && *up {
+                    "level".to_string()
+                } else {
+                    format!("body {}{name} up", if *up { "+" } else { "-" })
+                };
+                write!(
+                    f,
+                    "all sets within {spread_deg:.0} degrees of {pose} (need > {required_deg:.0}): \
+                     accelerometer {name} gain not observable; tilt further, including upside down"
+                )
+            }
             Refusal::GravityCoplanar { planarity, required } => write!(
                 f,
                 "gravity directions nearly in one plane (planarity {planarity:.3} < {required:.3}): \
@@ -608,10 +621,14 @@ pub struct Calibrator {
     gyro: Vec<TimedVector>,
     pushed_sets: Vec<SetStats>,
     counts: SampleCounts,
+    /// detector state over the stored samples (advanced on every accepted sample)
+    scanner: Scanner,
 }
 
 struct Geometry {
     gravity_spread_deg: f64,
+    /// body axis nearest the mean gravity direction, and whether it points up
+    gravity_axis: (usize, bool),
     field_spread_deg: f64,
     planarity: f64,
     gravity_cells: usize,
@@ -674,7 +691,10 @@ fn geometry(sets: &[SetStats], level: u32) -> Geometry {
     // a stuck magnetometer gives identical means: zero spread even if the centre is arbitrary
     let mag_range = mag_means.iter().map(|v| (v - mag_means[0]).norm()).fold(0.0, f64::max);
     let field_spread = if mag_range == 0.0 { 0.0 } else { spread_deg(&field) };
+    let mean_g = grav.iter().sum::<Vector3<f64>>();
+    let axis = mean_g.iamax();
     Geometry {
+        gravity_axis: (axis, mean_g[axis] >= 0.0),
         gravity_spread_deg: spread_deg(&grav),
         field_spread_deg: field_spread,
         planarity,
@@ -694,7 +714,12 @@ fn blocking_refusals(cfg: &Config, n_sets: usize, g: &Geometry) -> Vec<Refusal> 
     }
     let accel_free = cfg.trusted_accel.is_none();
     if accel_free && g.gravity_spread_deg < cfg.min_gravity_spread_deg {
-        r.push(Refusal::TiltLimited { spread_deg: g.gravity_spread_deg, required_deg: cfg.min_gravity_spread_deg });
+        r.push(Refusal::TiltLimited {
+            spread_deg: g.gravity_spread_deg,
+            required_deg: cfg.min_gravity_spread_deg,
+            axis: g.gravity_axis.0,
+            up: g.gravity_axis.1,
+        });
     } else if accel_free && g.planarity < cfg.min_gravity_planarity {
         r.push(Refusal::GravityCoplanar { planarity: g.planarity, required: cfg.min_gravity_planarity });
     }
@@ -809,14 +834,15 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
     let ly = fit.layout;
     let (covariance, std) = match &fit.param_cov {
         Some(c) => {
-            let mut d = vec![1.0; ly.n];
+            let g = ly.globals();
+            let mut d = vec![1.0; g];
             if let Some(o) = ly.accel {
                 d[o..o + 9].iter_mut().for_each(|v| *v = s_a);
             }
             d[ly.mag..ly.mag + 12].iter_mut().for_each(|v| *v = s_m);
-            let mut cp = c.clone();
-            for i in 0..ly.n {
-                for j in 0..ly.n {
+            let mut cp = c.globals.clone();
+            for i in 0..g {
+                for j in 0..g {
                     cp[(i, j)] *= d[i] * d[j];
                 }
             }
@@ -834,7 +860,6 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
             let wishart = |s: &Matrix3<f64>, n: f64| {
                 Matrix3::from_fn(|j, k| ((s[(j, j)] * s[(k, k)] + s[(j, k)] * s[(j, k)]) / n).sqrt())
             };
-            let g = ly.globals();
             let std = EstimateStd {
                 accel_gain,
                 accel_bias,
@@ -843,11 +868,9 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
                 dip_rad: ly.dip.map(sd).unwrap_or(0.0),
                 accel_noise_cov: wishart(&estimate.accel_noise_cov, na_tot),
                 mag_noise_cov: wishart(&estimate.mag_noise_cov, nm_tot),
-                orientation_rad: (0..sets.len())
-                    .map(|i| Vector3::new(sd(g + 3 * i), sd(g + 3 * i + 1), sd(g + 3 * i + 2)))
-                    .collect(),
+                orientation_rad: c.rot_diag.iter().map(|v| v.map(|x| x.max(0.0).sqrt())).collect(),
             };
-            (Some(cp.view((0, 0), (g, g)).into_owned()), Some(std))
+            (Some(cp), Some(std))
         }
         None => (None, None),
     };
@@ -865,6 +888,7 @@ impl Calibrator {
             gyro: Vec::new(),
             pushed_sets: Vec::new(),
             counts: SampleCounts::default(),
+            scanner: Scanner::default(),
         })
     }
 
@@ -914,6 +938,7 @@ impl Calibrator {
                     Sensor::Mag => c.mag += 1,
                     Sensor::Gyro => c.gyro += 1,
                 }
+                self.scanner.advance(&self.accel, &self.mag, &self.gyro, &self.cfg.detection, false);
                 Ok(Accepted { sensor: obs.sensor })
             }
         }
@@ -938,7 +963,10 @@ impl Calibrator {
     }
 
     fn candidates(&self) -> Vec<Candidate> {
-        let mut c = detect_sets(&self.accel, &self.mag, &self.gyro, &self.cfg.detection);
+        // finish a copy of the incremental detector: O(samples since the last closed window)
+        let mut scan = self.scanner.clone();
+        scan.advance(&self.accel, &self.mag, &self.gyro, &self.cfg.detection, true);
+        let mut c = scan.done;
         c.extend(self.pushed_sets.iter().map(|s| Candidate {
             t_start_s: f64::NAN,
             t_end_s: f64::NAN,
@@ -947,8 +975,8 @@ impl Calibrator {
         c
     }
 
-    /// Coverage and readiness. Re-runs the detector over the stored samples (O(samples): about
-    /// 45 ms per 10^6 samples on one core), so call it at a few Hz, not per sample.
+    /// Coverage and readiness. The detector runs incrementally in [`Calibrator::push`], so this
+    /// costs O(sets + samples of the open window), cheap enough to call per message.
     pub fn progress(&self) -> Progress {
         let cands = self.candidates();
         let sets: Vec<SetStats> = cands.iter().filter_map(|c| c.outcome.as_ref().ok().cloned()).collect();

@@ -3,7 +3,7 @@
 //! Everything here works in *normalised* units: each sensor's readings are divided by a scale
 //! (the median norm of its set means) so that the algebra is well conditioned whatever the
 //! physical unit (tesla readings are ~5e-5). [`crate::Calibrator`] converts back.
-use calib_core::lm::{self, LeastSquaresProblem, LmConfig};
+use calib_core::lm::{self, LeastSquaresProblem};
 use calib_core::so3;
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Rotation3, SMatrix, SVector, SymmetricEigen, Vector3, Vector4};
 
@@ -85,7 +85,7 @@ pub(crate) struct Fit {
     pub sweeps_converged: bool,
     pub lm_termination: Option<lm::Termination>,
     /// Covariance of the tangent parameters (layout of [`Layout`]); `None` if singular.
-    pub param_cov: Option<DMatrix<f64>>,
+    pub param_cov: Option<ParamCov>,
     pub layout: Layout,
 }
 
@@ -503,6 +503,213 @@ impl<'a> Joint<'a> {
         let lm_inv = cov_m.cholesky()?.l().try_inverse()?;
         Some(Self { sets, la_inv, lm_inv, layout })
     }
+
+    /// Whitened residual of set `i` and its Jacobian blocks: globals (6 x globals) and the
+    /// set's own rotation (6 x 3). Every other column of the full Jacobian is zero.
+    pub fn set_blocks(&self, p: &Params, i: usize) -> SetBlocks {
+        let ly = self.layout;
+        let s = &self.sets[i];
+        let r = &p.rs[i];
+        let m = field_dir(p.dip);
+        let (wa, wm) = (self.la_inv * s.na.sqrt(), self.lm_inv * s.nm.sqrt());
+        let z = r * G_EARTH;
+        let x = r * m;
+        let mut res = SVector::<f64, 6>::zeros();
+        res.fixed_rows_mut::<3>(0).copy_from(&(wa * (p.ka * z + p.ba - s.ya)));
+        res.fixed_rows_mut::<3>(3).copy_from(&(wm * (p.km * x + p.bm - s.ym)));
+        let mut jg = DMatrix::zeros(6, ly.globals());
+        if let Some(o) = ly.accel {
+            for (k, &(row, col)) in UPPER.iter().enumerate() {
+                // d mu / d K_a(row, col) = z_col e_row
+                jg.fixed_view_mut::<3, 1>(0, o + k).copy_from(&(wa.column(row) * z[col]));
+            }
+            jg.fixed_view_mut::<3, 3>(0, o + 6).copy_from(&wa);
+        }
+        for row in 0..3 {
+            for col in 0..3 {
+                jg.fixed_view_mut::<3, 1>(3, ly.mag + 3 * row + col).copy_from(&(wm.column(row) * x[col]));
+            }
+        }
+        jg.fixed_view_mut::<3, 3>(3, ly.mag + 9).copy_from(&wm);
+        if let Some(o) = ly.dip {
+            jg.fixed_view_mut::<3, 1>(3, o).copy_from(&(wm * p.km * (r * field_dir_derivative(p.dip))));
+        }
+        // d(K R Exp(w) v)/dw = -K R [v]x
+        let mut jr = SMatrix::<f64, 6, 3>::zeros();
+        jr.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-wa * p.ka * r.matrix() * so3::hat(&G_EARTH)));
+        jr.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-wm * p.km * r.matrix() * so3::hat(&m)));
+        SetBlocks { res, jg, jr }
+    }
+
+    fn cost(&self, p: &Params) -> f64 {
+        0.5 * (0..self.sets.len()).map(|i| self.set_blocks(p, i).res.norm_squared()).sum::<f64>()
+    }
+
+    /// Normal equations in arrow form: `H_gg`, `g_g`, and per set `H_gr`, `H_rr`, `g_r`.
+    fn normal(&self, p: &Params) -> Arrow {
+        let ng = self.layout.globals();
+        let mut a = Arrow {
+            hgg: DMatrix::zeros(ng, ng),
+            gg: DVector::zeros(ng),
+            hgr: Vec::with_capacity(self.sets.len()),
+            hrr: Vec::with_capacity(self.sets.len()),
+            gr: Vec::with_capacity(self.sets.len()),
+        };
+        for i in 0..self.sets.len() {
+            let b = self.set_blocks(p, i);
+            a.hgg += b.jg.transpose() * &b.jg;
+            a.gg += b.jg.transpose() * b.res;
+            a.hgr.push(b.jg.transpose() * b.jr);
+            a.hrr.push(b.jr.transpose() * b.jr);
+            a.gr.push(b.jr.transpose() * b.res);
+        }
+        a
+    }
+
+    /// Levenberg-Marquardt on the whitened residuals, solving each damped step by the Schur
+    /// complement on the per-set rotations (O(M) per iteration instead of O(M^3)).
+    pub fn solve_lm(&self, init: Params, max_iterations: usize) -> (Params, lm::Termination) {
+        let mut x = init;
+        let mut cost = self.cost(&x);
+        if !cost.is_finite() {
+            return (x, lm::Termination::NoProgress);
+        }
+        let mut lambda = 1e-4;
+        for _ in 0..max_iterations {
+            let a = self.normal(&x);
+            let gmax = a.gg.amax().max(a.gr.iter().map(|g| g.amax()).fold(0.0, f64::max));
+            if gmax <= LM_GRADIENT_TOL * (1.0 + cost) {
+                return (x, lm::Termination::GradientConverged);
+            }
+            // the Gauss-Newton model predicts less decrease than round-off: at the minimum
+            if let Some((dg, dr)) = a.step(0.0) {
+                let pred = -0.5 * (a.gg.dot(&dg) + a.gr.iter().zip(&dr).map(|(g, d)| g.dot(d)).sum::<f64>());
+                if pred <= LM_PREDICTED_TOL * cost {
+                    return (x, lm::Termination::CostConverged);
+                }
+            }
+            loop {
+                let Some((dg, dr)) = a.step(lambda) else {
+                    lambda *= 10.0;
+                    if lambda > LM_MAX_LAMBDA {
+                        return (x, lm::Termination::NoProgress);
+                    }
+                    continue;
+                };
+                let mut d = DVector::zeros(self.layout.n);
+                d.rows_mut(0, dg.len()).copy_from(&dg);
+                for (i, v) in dr.iter().enumerate() {
+                    d.fixed_rows_mut::<3>(self.layout.rot + 3 * i).copy_from(v);
+                }
+                let cand = self.retract(&x, &d);
+                let c = self.cost(&cand);
+                if c.is_finite() && c < cost {
+                    let rel = (cost - c) / cost.max(f64::MIN_POSITIVE);
+                    x = cand;
+                    cost = c;
+                    lambda = (lambda / 3.0).max(1e-12);
+                    if rel < LM_COST_TOL {
+                        return (x, lm::Termination::CostConverged);
+                    }
+                    break;
+                }
+                lambda *= 4.0;
+                if lambda > LM_MAX_LAMBDA {
+                    return (x, lm::Termination::NoProgress);
+                }
+            }
+        }
+        (x, lm::Termination::MaxIterations)
+    }
+
+    /// Covariance of the parameters `(J^T J)^-1`: the global block in full and the diagonal of
+    /// each rotation block, from the Schur complement. `None` if singular.
+    pub fn covariance(&self, p: &Params) -> Option<ParamCov> {
+        let a = self.normal(p);
+        let dinv: Vec<Matrix3<f64>> = a.hrr.iter().map(|d| d.cholesky().map(|c| c.inverse())).collect::<Option<_>>()?;
+        let mut s = a.hgg.clone();
+        for (b, di) in a.hgr.iter().zip(&dinv) {
+            s -= b * di * b.transpose();
+        }
+        let s_inv = s.cholesky()?.inverse();
+        let rot_diag = a
+            .hgr
+            .iter()
+            .zip(&dinv)
+            .map(|(b, di)| {
+                let e = b.transpose() * &s_inv * b;
+                let c = di + di * e * di;
+                c.diagonal()
+            })
+            .collect();
+        Some(ParamCov { globals: s_inv, rot_diag })
+    }
+}
+
+/// LM stops when the gradient max-norm is below this times (1 + cost).
+const LM_GRADIENT_TOL: f64 = 1e-10;
+/// LM stops when an accepted step lowers the cost by less than this, relative.
+const LM_COST_TOL: f64 = 1e-14;
+/// LM stops when the undamped step predicts a relative cost decrease below this.
+const LM_PREDICTED_TOL: f64 = 1e-12;
+/// LM gives up when the damping exceeds this.
+const LM_MAX_LAMBDA: f64 = 1e12;
+
+/// Per-set residual and Jacobian blocks (see [`Joint::set_blocks`]).
+pub(crate) struct SetBlocks {
+    pub res: SVector<f64, 6>,
+    pub jg: DMatrix<f64>,
+    pub jr: SMatrix<f64, 6, 3>,
+}
+
+/// A (globals x 3) block.
+type MatX3 = nalgebra::OMatrix<f64, nalgebra::Dyn, nalgebra::U3>;
+
+/// Arrow-shaped normal equations.
+struct Arrow {
+    hgg: DMatrix<f64>,
+    gg: DVector<f64>,
+    hgr: Vec<MatX3>,
+    hrr: Vec<Matrix3<f64>>,
+    gr: Vec<Vector3<f64>>,
+}
+
+impl Arrow {
+    /// Damped step (Marquardt scaling `H + lambda diag(H)`), or `None` if singular.
+    fn step(&self, lambda: f64) -> Option<(DVector<f64>, Vec<Vector3<f64>>)> {
+        let damp = |h: &mut DMatrix<f64>| {
+            for k in 0..h.nrows() {
+                h[(k, k)] += lambda * h[(k, k)].max(1e-12);
+            }
+        };
+        let mut s = self.hgg.clone();
+        damp(&mut s);
+        let mut rhs = -&self.gg;
+        let mut dinv = Vec::with_capacity(self.hrr.len());
+        for ((b, d), g) in self.hgr.iter().zip(&self.hrr).zip(&self.gr) {
+            let mut dd = *d;
+            for k in 0..3 {
+                dd[(k, k)] += lambda * dd[(k, k)].max(1e-12);
+            }
+            let di = dd.cholesky()?.inverse();
+            let bdi = b * di;
+            s -= &bdi * b.transpose();
+            rhs += &bdi * g;
+            dinv.push(di);
+        }
+        let dg = s.cholesky()?.solve(&rhs);
+        let dr = self.hgr.iter().zip(&dinv).zip(&self.gr).map(|((b, di), g)| di * (-g - b.transpose() * &dg)).collect();
+        Some((dg, dr))
+    }
+}
+
+/// Parameter covariance in the tangent layout of [`Layout`].
+#[derive(Clone, Debug)]
+pub(crate) struct ParamCov {
+    /// Covariance of the global parameters (`Layout::globals()` square).
+    pub globals: DMatrix<f64>,
+    /// Variances of each set's rotation (rad^2).
+    pub rot_diag: Vec<Vector3<f64>>,
 }
 
 impl LeastSquaresProblem for Joint<'_> {
@@ -523,36 +730,12 @@ impl LeastSquaresProblem for Joint<'_> {
     }
     fn jacobian(&self, p: &Params) -> Option<DMatrix<f64>> {
         let ly = self.layout;
-        let m = field_dir(p.dip);
-        let dm = field_dir_derivative(p.dip);
+        let g = ly.globals();
         let mut j = DMatrix::zeros(6 * self.sets.len(), ly.n);
-        for (i, (s, r)) in self.sets.iter().zip(&p.rs).enumerate() {
-            let (wa, wm) = (self.la_inv * s.na.sqrt(), self.lm_inv * s.nm.sqrt());
-            let z = r * G_EARTH;
-            let x = r * m;
-            let (ra, rm) = (6 * i, 6 * i + 3);
-            if let Some(o) = ly.accel {
-                for (k, &(row, col)) in UPPER.iter().enumerate() {
-                    // d mu / d K_a(row, col) = z_col e_row
-                    let d = wa.column(row) * z[col];
-                    j.fixed_view_mut::<3, 1>(ra, o + k).copy_from(&d);
-                }
-                j.fixed_view_mut::<3, 3>(ra, o + 6).copy_from(&wa);
-            }
-            for row in 0..3 {
-                for col in 0..3 {
-                    let d = wm.column(row) * x[col];
-                    j.fixed_view_mut::<3, 1>(rm, ly.mag + 3 * row + col).copy_from(&d);
-                }
-            }
-            j.fixed_view_mut::<3, 3>(rm, ly.mag + 9).copy_from(&wm);
-            if let Some(o) = ly.dip {
-                j.fixed_view_mut::<3, 1>(rm, o).copy_from(&(wm * p.km * (r * dm)));
-            }
-            // d(K R Exp(w) v)/dw = -K R [v]x
-            let c = ly.rot + 3 * i;
-            j.fixed_view_mut::<3, 3>(ra, c).copy_from(&(-wa * p.ka * r.matrix() * so3::hat(&G_EARTH)));
-            j.fixed_view_mut::<3, 3>(rm, c).copy_from(&(-wm * p.km * r.matrix() * so3::hat(&m)));
+        for i in 0..self.sets.len() {
+            let b = self.set_blocks(p, i);
+            j.view_mut((6 * i, 0), (6, g)).copy_from(&b.jg);
+            j.fixed_view_mut::<6, 3>(6 * i, ly.rot + 3 * i).copy_from(&b.jr);
         }
         Some(j)
     }
@@ -588,6 +771,12 @@ impl LeastSquaresProblem for Joint<'_> {
 
 // ----------------------------------------------------------------------------- driver
 
+/// Rounds of (joint LM at fixed noise, noise update) after the block sweeps.
+const JOINT_ROUNDS: usize = 5;
+/// The block sweeps hand over to the joint LM once the log-likelihood changes by less than
+/// this (relative): LM converges quadratically from there, the sweeps only linearly.
+const HANDOVER_REL_TOL: f64 = 1e-9;
+
 /// Block-coordinate ML refinement (spec C.5) followed by a joint LM at fixed noise and a final
 /// noise update; then the parameter covariance `(J^T J)^-1` of the whitened residuals.
 pub(crate) fn refine(
@@ -612,6 +801,7 @@ pub(crate) fn refine(
     let mut sweeps = 0;
     let mut converged = false;
     let max_sweeps = if opts.refine { opts.max_sweeps } else { 0 };
+    let tol = if opts.joint_lm { opts.sweep_rel_tol.max(HANDOVER_REL_TOL) } else { opts.sweep_rel_tol };
     for _ in 0..max_sweeps {
         sweeps += 1;
         let (Some((_, wa)), Some((_, wm))) = (log_det_and_inv(&cov_a), log_det_and_inv(&cov_m)) else {
@@ -635,7 +825,7 @@ pub(crate) fn refine(
         let ll = loglik(sets, &p, &cov_a, &cov_m);
         blocks.push(ll);
         sweeps_ll.push(ll);
-        if (ll - prev).abs() <= opts.sweep_rel_tol * ll.abs().max(1.0) {
+        if (ll - prev).abs() <= tol * ll.abs().max(1.0) {
             converged = true;
             break;
         }
@@ -643,14 +833,14 @@ pub(crate) fn refine(
     }
     let layout = Layout::new(opts, sets.len());
     let mut lm_termination = None;
-    if opts.joint_lm
-        && opts.refine
-        && let Some(problem) = Joint::new(sets, &cov_a, &cov_m, layout)
-    {
-        let cfg = LmConfig { max_iterations: 30, ..LmConfig::default() };
-        if let Ok(rep) = lm::solve(&problem, p.clone(), &cfg) {
-            lm_termination = Some(rep.termination);
-            let cand = rep.params;
+    if opts.joint_lm && opts.refine {
+        // joint LM at fixed noise, then the closed-form noise update; repeat until the
+        // likelihood stops moving (each step can only increase it)
+        let mut prev = loglik(sets, &p, &cov_a, &cov_m);
+        for _ in 0..JOINT_ROUNDS {
+            let Some(problem) = Joint::new(sets, &cov_a, &cov_m, layout) else { break };
+            let (cand, term) = problem.solve_lm(p.clone(), 30);
+            lm_termination = Some(term);
             if loglik(sets, &cand, &cov_a, &cov_m) >= loglik(sets, &p, &cov_a, &cov_m) {
                 p = cand;
             }
@@ -661,12 +851,14 @@ pub(crate) fn refine(
             let ll = loglik(sets, &p, &cov_a, &cov_m);
             blocks.push(ll);
             sweeps_ll.push(ll);
+            let done = (ll - prev).abs() <= 1e-12 * ll.abs().max(1.0);
+            prev = ll;
+            if done {
+                break;
+            }
         }
     }
-    let param_cov = Joint::new(sets, &cov_a, &cov_m, layout).and_then(|pr| {
-        let j = pr.jacobian(&p)?;
-        (j.transpose() * &j).cholesky().map(|c| c.inverse())
-    });
+    let param_cov = Joint::new(sets, &cov_a, &cov_m, layout).and_then(|pr| pr.covariance(&p));
     Fit {
         params: p,
         cov_a,

@@ -355,7 +355,16 @@ pub struct Report {
     pub target_box: Option<WorldBox>,
     /// Things a person should know (weak geometry, missing sensors, gaps).
     pub warnings: Vec<String>,
+    /// Motion mode: target points of the used sweeps in the world frame with the initial
+    /// extrinsics, `(sensor, point)`, at most [`TARGET_POINTS_PER_VIEW`] per sweep (for
+    /// pictures and a merged cloud; empty in static mode).
+    pub target_points_initial: Vec<(usize, Vector3<f64>)>,
+    /// The same points with the calibrated extrinsics.
+    pub target_points_final: Vec<(usize, Vector3<f64>)>,
 }
+
+/// Most target points per sweep kept in [`Report::target_points_final`].
+pub const TARGET_POINTS_PER_VIEW: usize = 300;
 
 /// A sweep's vehicle pose and its extracted target points (world).
 type PosedTarget = (Isometry3<f64>, Vec<Vector3<f64>>);
@@ -657,6 +666,13 @@ impl Calibrator {
         for (s, c) in clouds.iter().enumerate() {
             if c.is_empty() {
                 warnings.push(format!("sensor {s}: no points; extrinsic held at its initial value"));
+            } else if self.cfg.direct.ground_align
+                && s != reference
+                && !r.ground_aligned.get(s).copied().unwrap_or(false)
+            {
+                warnings.push(format!(
+                    "sensor {s}: no common ground plane with sensor {reference}; started from the initial guess"
+                ));
             }
         }
         let tref = r.vehicle_from_lidar[reference];
@@ -688,6 +704,8 @@ impl Calibrator {
             termination: Termination::Converged,
             target_box: None,
             warnings,
+            target_points_initial: Vec::new(),
+            target_points_final: Vec::new(),
         }
     }
 
@@ -998,10 +1016,29 @@ impl Calibrator {
                 solve_cfg.solve_relative = false;
             }
             let out = solve_two_stage(&inputs, &current, &corners, prior_std, &solve_cfg)?;
+            let mut pts_initial = Vec::new();
+            let mut pts_final = Vec::new();
+            if is_last {
+                for (s, v) in per_sensor.iter().enumerate() {
+                    // The sweeps were put in the world with `current`; move them to the initial
+                    // and to the final extrinsic.
+                    let to_init = self.cfg.initial_vehicle_from_lidar[s] * current[s].inverse();
+                    let to_final = out.vehicle_from_lidar[s] * current[s].inverse();
+                    for (pose, pts) in v {
+                        let a = pose * to_init * pose.inverse();
+                        let b = pose * to_final * pose.inverse();
+                        let stride = pts.len().div_ceil(TARGET_POINTS_PER_VIEW).max(1);
+                        for q in pts.iter().step_by(stride) {
+                            pts_initial.push((s, a.transform_point(&(*q).into()).coords));
+                            pts_final.push((s, b.transform_point(&(*q).into()).coords));
+                        }
+                    }
+                }
+            }
             current = out.vehicle_from_lidar.clone();
-            last = Some((out, u, med, per_sensor.iter().map(Vec::len).collect::<Vec<_>>()));
+            last = Some((out, u, med, per_sensor.iter().map(Vec::len).collect::<Vec<_>>(), pts_initial, pts_final));
         }
-        let Some((out, u, med, usable)) = last else {
+        let Some((out, u, med, usable, target_points_initial, target_points_final)) = last else {
             return Err(Error::TooFewTargetSweeps { min: min_views, got: 0 });
         };
         usage = u;
@@ -1041,11 +1078,26 @@ impl Calibrator {
                     .to_string(),
             );
         }
-        let tref = out.vehicle_from_lidar[out.reference];
-        let reference_from_lidar = out.vehicle_from_lidar.iter().map(|t| tref.inverse() * t).collect();
+        // An undetermined common translation axis is held where the user expects it: the
+        // reference sensor keeps its initial coordinate on that axis (the solve's rotation
+        // corrections act about the vehicle origin and would move it), and every active sensor
+        // shifts with it, which keeps the sensor-to-sensor transforms.
+        let mut vehicle_from_lidar = out.vehicle_from_lidar.clone();
+        let r = out.reference;
+        let delta =
+            self.cfg.initial_vehicle_from_lidar[r].translation.vector - vehicle_from_lidar[r].translation.vector;
+        for a in (0..3).filter(|&a| !out.common_observable[a]) {
+            for (s, t) in vehicle_from_lidar.iter_mut().enumerate() {
+                if out.active.get(s).copied().unwrap_or(false) {
+                    t.translation.vector[a] += delta[a];
+                }
+            }
+        }
+        let tref = vehicle_from_lidar[r];
+        let reference_from_lidar = vehicle_from_lidar.iter().map(|t| tref.inverse() * t).collect();
         Ok(Report {
             estimate: Estimate {
-                vehicle_from_lidar: out.vehicle_from_lidar.clone(),
+                vehicle_from_lidar,
                 reference: out.reference,
                 reference_from_lidar,
                 covariance: out.covariance.clone(),
@@ -1066,6 +1118,8 @@ impl Calibrator {
             termination: if out.converged { Termination::Converged } else { Termination::IterationLimit },
             target_box: Some(bx),
             warnings,
+            target_points_initial,
+            target_points_final,
         })
     }
 }

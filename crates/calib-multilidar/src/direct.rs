@@ -8,8 +8,70 @@
 //! Residual of source point `p` (sensor `s`) against target point `q` with normal `n`:
 //! `r = n . (T_s p - q)`, loss `c^2/2 ln(1 + r^2/c^2)`.
 
+use crate::extract::{ExtractConfig, Plane, fit_ground};
 use crate::mathx::{Grid, iso_from_vec, local_plane, voxel_downsample};
-use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Seed of the ground-plane RANSAC (fixed: the mode is deterministic).
+const GROUND_SEED: u64 = 0x006c_6964_6172;
+/// Most points given to the ground RANSAC (evenly strided).
+const GROUND_MAX_POINTS: usize = 6000;
+/// RANSAC iterations of the ground fit.
+const GROUND_ITERATIONS: usize = 400;
+/// A ground plane needs this share of the sampled points as inliers.
+const GROUND_MIN_INLIER_SHARE: f64 = 0.15;
+
+/// Ground plane of `pts` (vehicle frame through `est`, sensor origin `origin`): `n . x = d`.
+fn ground_plane(
+    pts: &[Vector3<f64>],
+    origin: &Vector3<f64>,
+    cfg: &DirectConfig,
+    rng: &mut ChaCha8Rng,
+) -> Option<Plane> {
+    let r2 = cfg.ground_max_range_m.powi(2);
+    let near: Vec<Vector3<f64>> =
+        pts.iter().filter(|p| (p.x - origin.x).powi(2) + (p.y - origin.y).powi(2) <= r2).copied().collect();
+    let stride = near.len().div_ceil(GROUND_MAX_POINTS).max(1);
+    let sample: Vec<Vector3<f64>> = near.iter().step_by(stride).copied().collect();
+    let ecfg = ExtractConfig {
+        ground_distance_m: cfg.ground_distance_m,
+        ground_max_tilt_rad: cfg.ground_max_tilt_rad,
+        ransac_iterations: GROUND_ITERATIONS,
+        ..ExtractConfig::default()
+    };
+    let plane = fit_ground(&sample, &ecfg, rng)?;
+    let inliers = sample.iter().filter(|p| (plane.normal.dot(p) - plane.d).abs() < cfg.ground_distance_m).count();
+    // Refine on the inliers (least squares) so the normal is not that of three points.
+    let inl: Vec<Vector3<f64>> =
+        sample.iter().filter(|p| (plane.normal.dot(p) - plane.d).abs() < cfg.ground_distance_m).copied().collect();
+    if (inliers as f64) < GROUND_MIN_INLIER_SHARE * sample.len() as f64 {
+        return None;
+    }
+    let (c, mut n, _) = local_plane(&inl)?;
+    if n.dot(&plane.normal) < 0.0 {
+        n = -n;
+    }
+    Some(Plane { normal: n, d: n.dot(&c) })
+}
+
+/// Left correction that turns sensor `s`'s ground plane (vehicle frame through `est`) onto the
+/// reference's, rotating about the sensor origin and shifting along the normal.
+fn ground_correction(
+    cloud: &[Vector3<f64>],
+    est: &Isometry3<f64>,
+    reference: &Plane,
+    cfg: &DirectConfig,
+    rng: &mut ChaCha8Rng,
+) -> Option<Isometry3<f64>> {
+    let pts: Vec<Vector3<f64>> = cloud.iter().map(|p| est.transform_point(&(*p).into()).coords).collect();
+    let t = est.translation.vector;
+    let own = ground_plane(&pts, &t, cfg, rng)?;
+    let q = UnitQuaternion::rotation_between(&own.normal, &reference.normal)?;
+    let shift = reference.d - (reference.normal.dot(&t) + own.d - own.normal.dot(&t));
+    Some(Translation3::from(reference.normal * shift) * Translation3::from(t) * q * Translation3::from(-t))
+}
 
 /// Settings of the direct registration.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,6 +92,16 @@ pub struct DirectConfig {
     pub rounds: usize,
     /// Planarity needed for a target normal (smallest / middle eigenvalue).
     pub planarity_ratio: f64,
+    /// Align every sensor's ground plane with the reference's before the ICP (roll, pitch and
+    /// height about the ground; corrects initial guesses that are tens of degrees off, as the
+    /// OpenCalib rig's side LiDARs, pitched down about 45 degrees but given as level).
+    pub ground_align: bool,
+    /// Largest tilt of the ground plane, as seen through the initial guess, accepted (rad).
+    pub ground_max_tilt_rad: f64,
+    /// RANSAC inlier distance of the ground plane (m); road surfaces are not flat to 3 cm.
+    pub ground_distance_m: f64,
+    /// Only points within this horizontal distance of the sensor are used for the ground (m).
+    pub ground_max_range_m: f64,
 }
 
 impl Default for DirectConfig {
@@ -45,6 +117,10 @@ impl Default for DirectConfig {
             cauchy_m: 0.1,
             rounds: 3,
             planarity_ratio: 0.1,
+            ground_align: true,
+            ground_max_tilt_rad: 60f64.to_radians(),
+            ground_distance_m: 0.08,
+            ground_max_range_m: 20.0,
         }
     }
 }
@@ -71,6 +147,8 @@ pub struct DirectResult {
     pub before: Vec<ResidualStats>,
     /// After.
     pub after: Vec<ResidualStats>,
+    /// Per sensor: whether the ground-plane pre-alignment found both planes and was applied.
+    pub ground_aligned: Vec<bool>,
 }
 
 struct Target {
@@ -202,6 +280,19 @@ pub fn register_direct(
     // "after" count comparable pairs.
     let final_d = cfg.max_distance_m.first().copied().unwrap_or(0.5);
     let before: Vec<ResidualStats> = (0..ns).map(|s| stats(&src[s], &est[s], &others(s, &est), final_d)).collect();
+    let mut ground_aligned = vec![false; ns];
+    if cfg.ground_align && reference < ns {
+        let mut rng = ChaCha8Rng::seed_from_u64(GROUND_SEED);
+        let ref_pts = in_vehicle(reference, &est);
+        if let Some(rp) = ground_plane(&ref_pts, &est[reference].translation.vector, cfg, &mut rng) {
+            for s in (0..ns).filter(|&s| s != reference) {
+                if let Some(c) = ground_correction(&clouds[s], &est[s], &rp, cfg, &mut rng) {
+                    est[s] = c * est[s];
+                    ground_aligned[s] = true;
+                }
+            }
+        }
+    }
     let mut covariance = vec![Matrix6::zeros(); ns];
     for round in 0..cfg.rounds {
         for s in 0..ns {
@@ -216,5 +307,5 @@ pub fn register_direct(
         }
     }
     let after: Vec<ResidualStats> = (0..ns).map(|s| stats(&src[s], &est[s], &others(s, &est), final_d)).collect();
-    DirectResult { vehicle_from_lidar: est, covariance, before, after }
+    DirectResult { vehicle_from_lidar: est, covariance, before, after, ground_aligned }
 }

@@ -55,8 +55,8 @@ pub mod solve;
 pub mod ukf;
 
 pub use calibrator::{
-    Calibrator, Config, Estimate, InputCounts, Mode, Observability, Progress, Report, Residuals, TargetRegion,
-    Termination, Usage,
+    Calibrator, Config, Estimate, InputCounts, Mode, Observability, Progress, Report, Residuals,
+    TARGET_POINTS_PER_VIEW, TargetRegion, Termination, Usage,
 };
 pub use error::Error;
 pub use observation::{

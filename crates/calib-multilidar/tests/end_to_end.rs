@@ -116,7 +116,9 @@ fn straight_drive_reports_unobservable_directions() {
     // Each round's observable basis mixes axes slightly, so "held" is held to 0.1 deg (the
     // initial roll error is up to 3 deg).
     assert!(w.x.abs().to_degrees() < 0.1, "roll correction {} deg", w.x.to_degrees());
-    assert!(d.translation.vector.norm() < 1e-3, "translation correction {}", d.translation.vector);
+    let dt =
+        data.initial_vehicle_from_lidar[r].translation.vector - rep.estimate.vehicle_from_lidar[r].translation.vector;
+    assert!(dt.norm() < 1e-9, "held translation moved by {dt}");
     let std = rep.estimate.std(r);
     assert!((std[0] - 0.2).abs() < 1e-12 && (std[3] - 3f64.to_radians()).abs() < 1e-12, "{std:?}");
     assert!(rep.warnings.iter().any(|w| w.contains("drive a curve")), "{:?}", rep.warnings);

@@ -4,23 +4,16 @@
 //! `cargo run --release -p calib-perspective --example accuracy -- [seeds]`
 #![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
 use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields, RobustLoss};
-use calib_synth::perspective::{FieldCameraKind, FieldNoise, SynthFields, random_scene};
+use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-fn obs(f: &SynthFields) -> FieldObservation {
+fn obs(f: &PerspectiveFields) -> FieldObservation {
     FieldObservation {
         stamp_ns: 0,
         image_width: 640,
         image_height: 480,
-        fields: PerspectiveFields {
-            width: f.width,
-            height: f.height,
-            up: f.up.clone(),
-            latitude: f.latitude.clone(),
-            up_confidence: f.up_confidence.clone(),
-            latitude_confidence: f.latitude_confidence.clone(),
-        },
+        fields: f.clone(),
         gravity_prior: None,
         effective_samples: None,
     }

@@ -245,12 +245,17 @@ fn refine_vp(lines: &[(Vector3<f64>, f64)]) -> Vector3<f64> {
     e.eigenvectors.column(i).into_owned()
 }
 
+/// Smallest |y| offset of a vertical vanishing point from the principal point, in units of
+/// max(W, H) (a VP inside this band would mean |pitch| well above 45° for usual fields of view).
+const MIN_VVP_OFFSET: f64 = 0.6;
+
 struct VpFit {
     vp: Vector3<f64>,
     inliers: Vec<usize>,
     length: f64,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn ransac_vp<R: Rng + ?Sized>(
     segs: &[Segment],
     cand: &[usize],
@@ -258,6 +263,7 @@ fn ransac_vp<R: Rng + ?Sized>(
     c: &Vector2<f64>,
     scale: f64,
     cfg: &ClassicalConfig,
+    vertical: bool,
     rng: &mut R,
 ) -> Option<VpFit> {
     if cand.len() < 2 {
@@ -272,6 +278,11 @@ fn ransac_vp<R: Rng + ?Sized>(
         }
         let v = line_of(&segs[a], c, scale).cross(&line_of(&segs[b], c, scale));
         if v.norm() < 1e-12 {
+            continue;
+        }
+        // |pitch| <= 45° prior: the vertical VP lies outside the image, above or below it (a VP
+        // near the centre is a receding horizontal direction whose segments radiate at all angles).
+        if vertical && v.z.abs() > 1e-12 && (v.y / v.z).abs() < MIN_VVP_OFFSET {
             continue;
         }
         let inl: Vec<usize> =
@@ -324,7 +335,7 @@ pub fn extract_fields<R: Rng + ?Sized>(
         })
         .collect();
     let cand_len: f64 = near_vertical.iter().map(|&i| segs[i].length()).sum();
-    let vfit = ransac_vp(&segs, &near_vertical, &near_vertical, &c, scale, cfg, rng);
+    let vfit = ransac_vp(&segs, &near_vertical, &near_vertical, &c, scale, cfg, true, rng);
     let frac = vfit.as_ref().map_or(0.0, |v| v.length / cand_len.max(1e-300));
     let Some(vfit) = vfit.filter(|_| frac >= cfg.min_inlier_fraction.max(0.2)) else {
         return Err(Error::NoVerticalVanishingPoint {
@@ -337,7 +348,7 @@ pub fn extract_fields<R: Rng + ?Sized>(
     let mut rest: Vec<usize> = all.iter().copied().filter(|i| !vfit.inliers.contains(i)).collect();
     let mut hvps = Vec::new();
     for _ in 0..2 {
-        let Some(fit) = ransac_vp(&segs, &rest, &rest, &c, scale, cfg, rng) else { break };
+        let Some(fit) = ransac_vp(&segs, &rest, &rest, &c, scale, cfg, false, rng) else { break };
         if fit.length < cfg.min_inlier_fraction * total_len {
             break;
         }

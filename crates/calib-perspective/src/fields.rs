@@ -3,22 +3,7 @@ use nalgebra::Vector3;
 
 use crate::Error;
 
-/// Dense perspective fields of one view, row major, `width x height` entries each.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PerspectiveFields {
-    /// Field width (pixels of the field grid).
-    pub width: usize,
-    /// Field height.
-    pub height: usize,
-    /// Up direction in the image (x right, y down); need not be unit length.
-    pub up: Vec<[f32; 2]>,
-    /// Latitude of each pixel's ray, radians.
-    pub latitude: Vec<f32>,
-    /// Confidence of the up field in [0, 1] (0 ignores the pixel).
-    pub up_confidence: Vec<f32>,
-    /// Confidence of the latitude field in [0, 1]; all zero for an up-only field.
-    pub latitude_confidence: Vec<f32>,
-}
+pub use calib_core::camera::PerspectiveFields;
 
 /// Prior on a view's gravity direction, e.g. from an IMU.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -305,6 +305,22 @@ pub struct Report {
     pub init_used: &'static str,
 }
 
+impl Report {
+    /// Covariance (3x3, rank 2) of view `view`'s unit gravity vector in the optical frame, from
+    /// the joint covariance (`None` without uncertainty or for a bad index). The up vector has
+    /// the same covariance (it is the negated gravity).
+    pub fn gravity_covariance(&self, view: usize) -> Option<nalgebra::Matrix3<f64>> {
+        let u = self.uncertainty.as_ref()?;
+        let v = self.estimate.views.get(view)?;
+        if u.covariance.nrows() < 2 * view + 2 {
+            return None;
+        }
+        let cg = u.covariance.fixed_view::<2, 2>(2 * view, 2 * view).into_owned();
+        let b = sphere::tangent_basis(&v.up_in_camera);
+        Some(b * cg * b.transpose())
+    }
+}
+
 /// What `push` accepted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Accepted {

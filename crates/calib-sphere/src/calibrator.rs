@@ -39,6 +39,9 @@ pub struct Config {
     pub min_quadrants_ready: usize,
     /// Ready gate: depth span of the accepted scenes, m.
     pub min_depth_span_m: f64,
+    /// Largest distance between the camera and the LiDAR origin, m: the image depth (from the
+    /// apparent size) and the LiDAR range of a scene may differ by this plus 30 %.
+    pub max_lever_arm_m: f64,
     /// Seed of the internal RNG (RANSAC), for determinism.
     pub seed: u64,
 }
@@ -57,6 +60,7 @@ impl Default for Config {
             min_scenes_ready: 8,
             min_quadrants_ready: 4,
             min_depth_span_m: 1.0,
+            max_lever_arm_m: 0.3,
             seed: 0,
         }
     }
@@ -291,6 +295,13 @@ impl<C: CameraModel> Calibrator<C> {
             });
         }
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        if !(cfg.max_lever_arm_m >= 0.0) {
+            return Err(SphereError::InvalidConfig {
+                field: "max_lever_arm_m",
+                value: cfg.max_lever_arm_m,
+                why: "must be >= 0",
+            });
+        }
         Ok(Self { cfg, camera, rng, scenes: Vec::new(), open: None, rejections: BTreeMap::new(), rejected_total: 0 })
     }
 
@@ -386,7 +397,7 @@ impl<C: CameraModel> Calibrator<C> {
         let lidar_m = lid.center_m.norm();
         // Both depths are to the ball centre from sensors a few decimetres apart; 30 % covers
         // the depth-from-size error and any lever arm of a calibration rig.
-        if (image_m - lidar_m).abs() > 0.3 * lidar_m + 0.3 {
+        if (image_m - lidar_m).abs() > 0.3 * lidar_m + self.cfg.max_lever_arm_m {
             return Err(self.reject(stamp_s, RejectReason::DepthMismatch { image_m, lidar_m }));
         }
         for (i, s) in self.scenes.iter().enumerate() {
@@ -401,6 +412,12 @@ impl<C: CameraModel> Calibrator<C> {
 
     /// Collection progress and the ready gate.
     pub fn progress(&self) -> Progress {
+        self.progress_with_pending(0)
+    }
+
+    /// Progress where the scene-count part of the gate also counts `pending` scenes that are
+    /// still being collected (a node closes them before it solves).
+    pub fn progress_with_pending(&self, pending: usize) -> Progress {
         let mut q = [0usize; 4];
         let pin = self.camera.pinhole();
         for s in &self.scenes {
@@ -416,7 +433,7 @@ impl<C: CameraModel> Calibrator<C> {
             ))
         };
         let mut missing = Vec::new();
-        if self.scenes.len() < self.cfg.min_scenes_ready {
+        if self.scenes.len() + pending < self.cfg.min_scenes_ready {
             missing.push(format!("{} of {} scenes accepted", self.scenes.len(), self.cfg.min_scenes_ready));
         }
         let quads = q.iter().filter(|&&c| c > 0).count();

@@ -565,3 +565,108 @@ mod tests {
         assert!(fit.inlier_count() >= 200);
     }
 }
+
+/// Sphere centre direction and half-angle from three contour bearings (exact, minimal).
+///
+/// Every contour ray `n` (unit) of a sphere makes the same angle `alpha` with the centre
+/// direction `c`: `n . c = cos(alpha)`. With `v = c / cos(alpha)` this is linear,
+/// `n_i . v = 1` for three rays, so `c = v / |v|` and `cos(alpha) = 1 / |v|`. Returns
+/// `(c, alpha)`; `None` for (near-)coplanar rays or a solution behind the camera.
+pub fn cone_from_three_rays(n: &[Vector3<f64>; 3]) -> Option<(Vector3<f64>, f64)> {
+    let m = Matrix3::from_rows(&[n[0].transpose(), n[1].transpose(), n[2].transpose()]);
+    let v = m.lu().solve(&Vector3::new(1.0, 1.0, 1.0))?;
+    let norm = v.norm();
+    if !(norm.is_finite() && norm > 1.0) || v.z <= 0.0 {
+        return None;
+    }
+    Some((v / norm, (1.0 / norm).acos()))
+}
+
+/// Settings of [`ransac_sphere_contour`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContourRansacConfig {
+    /// Sphere radius, m.
+    pub radius_m: f64,
+    /// Accepted depth range of the centre, m (size prior).
+    pub min_depth_m: f64,
+    /// Accepted depth range of the centre, m.
+    pub max_depth_m: f64,
+    /// Inlier threshold on the angular distance to the cone, rad.
+    pub inlier_rad: f64,
+    /// Draws.
+    pub iterations: usize,
+}
+
+/// Result of [`ransac_sphere_contour`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContourRansac {
+    /// Sphere centre in the camera frame, m.
+    pub center: Vector3<f64>,
+    /// Inlier flags, one per ray.
+    pub inliers: Vec<bool>,
+}
+
+/// RANSAC over contour bearings with the 3-point minimal solver [`cone_from_three_rays`]:
+/// the sphere-specific model (3 DoF) is much more robust than a 5-DoF ellipse against edges
+/// of the background and of the support, and the size prior prunes draws directly.
+pub fn ransac_sphere_contour<R: Rng + ?Sized>(
+    rays: &[Vector3<f64>],
+    cfg: &ContourRansacConfig,
+    rng: &mut R,
+) -> Option<ContourRansac> {
+    let n = rays.len();
+    if n < 6 {
+        return None;
+    }
+    let sin_min = cfg.radius_m / cfg.max_depth_m;
+    let sin_max = (cfg.radius_m / cfg.min_depth_m).min(1.0);
+    let count = |c: &Vector3<f64>, alpha: f64| -> usize {
+        rays.iter().filter(|r| (r.dot(c).clamp(-1.0, 1.0).acos() - alpha).abs() < cfg.inlier_rad).count()
+    };
+    let mut best: Option<(usize, Vector3<f64>, f64)> = None;
+    for _ in 0..cfg.iterations {
+        let i = rng.random_range(0..n);
+        let j = rng.random_range(0..n);
+        let k = rng.random_range(0..n);
+        if i == j || j == k || i == k {
+            continue;
+        }
+        let Some((c, alpha)) = cone_from_three_rays(&[rays[i], rays[j], rays[k]]) else {
+            continue;
+        };
+        let s = alpha.sin();
+        if s < sin_min || s > sin_max {
+            continue;
+        }
+        let cnt = count(&c, alpha);
+        if best.as_ref().is_none_or(|b| cnt > b.0) {
+            best = Some((cnt, c, alpha));
+        }
+    }
+    let (_, mut c, mut alpha) = best?;
+    // Polish: least squares of n_i . v = 1 over the inliers, twice.
+    for _ in 0..2 {
+        let sel: Vec<&Vector3<f64>> =
+            rays.iter().filter(|r| (r.dot(&c).clamp(-1.0, 1.0).acos() - alpha).abs() < cfg.inlier_rad).collect();
+        if sel.len() < 3 {
+            break;
+        }
+        let mut ata = Matrix3::zeros();
+        let mut atb = Vector3::zeros();
+        for r in &sel {
+            ata += *r * r.transpose();
+            atb += **r;
+        }
+        let Some(v) = ata.lu().solve(&atb) else { break };
+        let norm = v.norm();
+        if !(norm > 1.0) || v.z <= 0.0 {
+            break;
+        }
+        c = v / norm;
+        alpha = (1.0 / norm).acos();
+    }
+    let inliers: Vec<bool> =
+        rays.iter().map(|r| (r.dot(&c).clamp(-1.0, 1.0).acos() - alpha).abs() < cfg.inlier_rad).collect();
+    let depth = cfg.radius_m / alpha.sin();
+    Some(ContourRansac { center: c * depth, inliers })
+}

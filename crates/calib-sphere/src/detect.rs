@@ -15,8 +15,7 @@ use nalgebra::{DVector, Matrix2, Matrix2x3, Matrix3, Vector2, Vector3};
 use rand::Rng;
 
 use crate::conic::{
-    self, Ellipse, EllipseRansacConfig, angular_coverage, ransac_ellipse, sampson_distance, sphere_conic_pixel,
-    sphere_from_pixel_conic,
+    self, ContourRansacConfig, Ellipse, angular_coverage, ransac_sphere_contour, sampson_distance, sphere_conic_pixel,
 };
 use crate::error::SphereError;
 use crate::image::{GreyImage, Image, Mask, canny, colour_mask, connected_components, convex_hull_area};
@@ -71,6 +70,9 @@ pub struct DetectorConfig {
     pub max_rms_px: f64,
     /// Minimum number of contour points.
     pub min_edge_points: usize,
+    /// Minimum fraction of the radial profiles whose contour point is an inlier of the final
+    /// fit (a ball has a contour all round; circles found in background texture do not).
+    pub min_profile_inlier_fraction: f64,
     /// Radial profiles used for sub-pixel contour points.
     pub radial_profiles: usize,
     /// Largest shift between the ellipse centre and the true centre image, px (MARSCalib 12).
@@ -107,6 +109,7 @@ impl Default for DetectorConfig {
             max_outer_ratio: 0.05,
             max_rms_px: 1.0,
             min_edge_points: 30,
+            min_profile_inlier_fraction: 0.5,
             radial_profiles: 180,
             max_compensation_px: 12.0,
             min_profile_contrast: 2.0,
@@ -661,7 +664,6 @@ fn evaluate_candidate<R: Rng + ?Sized>(
     scalar: &[GreyImage],
     camera: &dyn CameraModel,
     cfg: &DetectorConfig,
-    rho: (f64, f64),
     rng: &mut R,
 ) -> Result<ImageDetection, ImageRejection> {
     let (w, h) = (scalar[0].width as f64, scalar[0].height as f64);
@@ -671,15 +673,32 @@ fn evaluate_candidate<R: Rng + ?Sized>(
     if coarse.len() < cfg.min_edge_points {
         return Err(ImageRejection::TooFewEdges { got: coarse.len(), min: cfg.min_edge_points });
     }
-    let rcfg = EllipseRansacConfig {
-        inlier_px: 2.0,
-        max_axis_ratio: cfg.max_axis_ratio * 1.1,
-        min_semi_minor_px: 0.6 * rho.0,
-        max_semi_major_px: 1.5 * rho.1,
-        ..EllipseRansacConfig::default()
+    let pin = camera.pinhole();
+    let k = Matrix3::new(pin.fx, 0.0, pin.cx, 0.0, pin.fy, pin.cy, 0.0, 0.0, 1.0);
+    let f = 0.5 * (pin.fx + pin.fy);
+    // Coarse stage: the sphere-specific 3-point RANSAC on the bearings of the candidate edge
+    // pixels (pixel-quantised, so a 2 px threshold), with the size prior on every draw.
+    let rays: Vec<Vector3<f64>> =
+        coarse.iter().map(|p| camera.lift(p)).collect::<Option<Vec<_>>>().ok_or(ImageRejection::CameraDomain)?;
+    let ccfg = ContourRansacConfig {
+        radius_m: cfg.radius_m,
+        min_depth_m: 0.8 * cfg.min_depth_m,
+        max_depth_m: 1.25 * cfg.max_depth_m,
+        inlier_rad: 2.0 / f,
+        iterations: 1500,
     };
-    let coarse_fit = ransac_ellipse(&coarse, &rcfg, rng).ok_or(ImageRejection::EllipseFitFailed)?;
-    let ce = coarse_fit.ellipse;
+    let cr = ransac_sphere_contour(&rays, &ccfg, rng).ok_or(ImageRejection::EllipseFitFailed)?;
+    let coarse_inl: Vec<Vector2<f64>> = coarse.iter().zip(&cr.inliers).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
+    if coarse_inl.len() < cfg.min_edge_points {
+        return Err(ImageRejection::TooFewEdges { got: coarse_inl.len(), min: cfg.min_edge_points });
+    }
+    // The profiles run in the distorted image: a direct ellipse fit of the distorted inliers,
+    // or the undistorted contour of the coarse centre when that fit fails.
+    let ce = conic::fit_ellipse_direct(&coarse_inl)
+        .and_then(|c| conic::ellipse_from_conic(&c))
+        .filter(|e| e.axis_ratio() < 1.5 * cfg.max_axis_ratio)
+        .or_else(|| sphere_conic_pixel(&k, &cr.center, cfg.radius_m).and_then(|c| conic::ellipse_from_conic(&c)))
+        .ok_or(ImageRejection::EllipseFitFailed)?;
     // The whole contour must be inside the image (a ball cut by the border is rejected).
     let ext_u = (ce.semi_major.powi(2) * ce.angle_rad.cos().powi(2)
         + ce.semi_minor.powi(2) * ce.angle_rad.sin().powi(2))
@@ -709,30 +728,33 @@ fn evaluate_candidate<R: Rng + ?Sized>(
     if fine.len() < cfg.min_edge_points {
         return Err(ImageRejection::TooFewEdges { got: fine.len(), min: cfg.min_edge_points });
     }
-    let pin = camera.pinhole();
-    let k = Matrix3::new(pin.fx, 0.0, pin.cx, 0.0, pin.fy, pin.cy, 0.0, 0.0, 1.0);
     let und: Vec<Vector2<f64>> = fine
         .iter()
         .map(|p| undistort(camera, &k, p))
         .collect::<Option<Vec<_>>>()
         .ok_or(ImageRejection::CameraDomain)?;
-    let fcfg = EllipseRansacConfig {
-        inlier_px: cfg.inlier_px,
-        max_axis_ratio: cfg.max_axis_ratio * 1.1,
-        min_semi_minor_px: 0.6 * rho.0,
-        max_semi_major_px: 1.5 * rho.1,
-        ..EllipseRansacConfig::default()
-    };
-    let efit = ransac_ellipse(&und, &fcfg, rng).ok_or(ImageRejection::EllipseFitFailed)?;
-    if efit.ellipse.axis_ratio() > cfg.max_axis_ratio {
-        return Err(ImageRejection::AxisRatio { ratio: efit.ellipse.axis_ratio(), max: cfg.max_axis_ratio });
+    let fine_rays: Vec<Vector3<f64>> =
+        fine.iter().map(|p| camera.lift(p)).collect::<Option<Vec<_>>>().ok_or(ImageRejection::CameraDomain)?;
+    let fcfg = ContourRansacConfig { inlier_rad: cfg.inlier_px / f, iterations: 500, ..ccfg };
+    let fr = ransac_sphere_contour(&fine_rays, &fcfg, rng).ok_or(ImageRejection::EllipseFitFailed)?;
+    let inl_pts: Vec<Vector2<f64>> = und.iter().zip(&fr.inliers).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
+    if inl_pts.len() < cfg.min_edge_points {
+        return Err(ImageRejection::TooFewEdges { got: inl_pts.len(), min: cfg.min_edge_points });
     }
-    let init = sphere_from_pixel_conic(&k, &efit.conic, cfg.radius_m).ok_or(ImageRejection::EllipseFitFailed)?;
-    let inl_pts: Vec<Vector2<f64>> = und.iter().zip(&efit.inliers).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
-    let fit = fit_sphere_contour(&k, &inl_pts, init.center, cfg).ok_or(ImageRejection::EllipseFitFailed)?;
+    let init_center = fr.center;
+    let fit = fit_sphere_contour(&k, &inl_pts, init_center, cfg).ok_or(ImageRejection::EllipseFitFailed)?;
     let final_inl: Vec<Vector2<f64>> = inl_pts.iter().zip(&fit.inliers).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
     let conic_final = sphere_conic_pixel(&k, &fit.center, cfg.radius_m).ok_or(ImageRejection::EllipseFitFailed)?;
     let ell = conic::ellipse_from_conic(&conic_final).ok_or(ImageRejection::EllipseFitFailed)?;
+    if ell.axis_ratio() > cfg.max_axis_ratio {
+        return Err(ImageRejection::AxisRatio { ratio: ell.axis_ratio(), max: cfg.max_axis_ratio });
+    }
+    let frac = final_inl.len() as f64 / cfg.radial_profiles.max(1) as f64;
+    let min_frac =
+        if cfg.expect_damage { 0.5 * cfg.min_profile_inlier_fraction } else { cfg.min_profile_inlier_fraction };
+    if frac < min_frac {
+        return Err(ImageRejection::LowCoverage { coverage: frac, min: min_frac });
+    }
     let coverage = angular_coverage(&final_inl, &ell.center);
     let min_cov = if cfg.expect_damage { cfg.min_coverage_damaged } else { cfg.min_coverage };
     if coverage < min_cov {
@@ -784,6 +806,18 @@ pub fn detect_sphere<R: Rng + ?Sized>(
     cfg: &DetectorConfig,
     rng: &mut R,
 ) -> Result<ImageDetection, ImageRejection> {
+    let results = detect_sphere_candidates(img, camera, cfg, rng);
+    merge_candidates(results)
+}
+
+/// Every candidate of both routes with its own outcome (for diagnostics and overlays);
+/// [`detect_sphere`] merges them.
+pub fn detect_sphere_candidates<R: Rng + ?Sized>(
+    img: &Image,
+    camera: &dyn CameraModel,
+    cfg: &DetectorConfig,
+    rng: &mut R,
+) -> Vec<Result<ImageDetection, ImageRejection>> {
     let rho = radius_range_px(camera, cfg);
     let mut results: Vec<Result<ImageDetection, ImageRejection>> = Vec::new();
     if let Some(hue) = cfg.target_hue_deg {
@@ -793,7 +827,7 @@ pub fn detect_sphere<R: Rng + ?Sized>(
             // channel is nonlinear in the blur mixture and biases the edge by ~0.2 px).
             let chans: Vec<GreyImage> = img.channels().into_iter().map(|c| c.gaussian_blur(0.7)).collect();
             for cand in cands {
-                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rho, rng));
+                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rng));
             }
         }
     }
@@ -805,10 +839,14 @@ pub fn detect_sphere<R: Rng + ?Sized>(
             let chans: Vec<GreyImage> =
                 img.channels().into_iter().map(|c| c.gaussian_blur(cfg.blur_sigma_px)).collect();
             for cand in cands {
-                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rho, rng));
+                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rng));
             }
         }
     }
+    results
+}
+
+fn merge_candidates(results: Vec<Result<ImageDetection, ImageRejection>>) -> Result<ImageDetection, ImageRejection> {
     let mut accepted: Vec<ImageDetection> = Vec::new();
     let mut first_err = None;
     for r in results {

@@ -47,7 +47,7 @@ mod lidar;
 pub use calibrator::{
     Accepted, Calibrator, Config, Observation, Progress, RejectReason, Rejected, Report, Scene, quadrant_of,
 };
-pub use detect::{DetectorConfig, ImageDetection, ImageRejection, Route, detect_sphere};
+pub use detect::{DetectorConfig, ImageDetection, ImageRejection, Route, detect_sphere, detect_sphere_candidates};
 pub use error::SphereError;
 pub use extrinsic::{
     CenterPair, ExtrinsicConfig, ExtrinsicSolution, LeaveOneOut, SceneResidual, check_geometry, kabsch, solve_extrinsic,

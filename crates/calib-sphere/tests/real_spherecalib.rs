@@ -38,7 +38,6 @@ fn load_xyz(path: &Path) -> Sweep {
 }
 
 #[test]
-#[ignore = "known gap (issue 5): the image detector rejects all 8 real C1 images; run with --ignored"]
 fn spherecalib_example3_camera_c1() {
     let dir = data_dir();
     // Intrinsics of C1 typed from input3C1.mat (fu, fv, u0, v0; MATLAB 1-based, so the
@@ -47,13 +46,17 @@ fn spherecalib_example3_camera_c1() {
     let radius = 0.3;
     let cfg = Config {
         radius_m: radius,
+        // The camera sees the ball 5-7 m away (apparent radius 200-265 px at f = 4531 px) while
+        // the LiDAR ranges are 1.8-3.2 m: the camera stands ~3.5 m behind the LiDAR.
         detector: DetectorConfig {
-            min_depth_m: 3.0,
-            max_depth_m: 12.0,
+            min_depth_m: 4.0,
+            max_depth_m: 9.0,
             max_rms_px: 1.5,
             inlier_px: 2.0,
+            max_seeds: 6,
             ..DetectorConfig::default()
         },
+        max_lever_arm_m: 5.0,
         lidar: LidarConfig {
             // This LiDAR looks along +y: no x half-space cut.
             roi_min_x_m: None,
@@ -91,13 +94,9 @@ fn spherecalib_example3_camera_c1() {
     // Every scene gets a decision: accepted or rejected with a counted reason.
     let rejected: usize = p.rejections.values().sum();
     assert_eq!(p.scenes_accepted + rejected, 8, "{p:?}");
-    // Known state (see the crate report): with the intrinsics of input3C1.mat the image depth
-    // from the apparent size is ~1.8x the LiDAR range, and most scenes are rejected, so the
-    // solve is only attempted when enough scenes pass.
-    if p.scenes_accepted < 4 {
-        eprintln!("only {} scenes accepted: no solve", p.scenes_accepted);
-        return;
-    }
+    // The grey ball on a brick wall: the edge route finds it in at least 5 of the 8 images
+    // (S3, S5, S6: contour partly lost against the door / stool).
+    assert!(p.scenes_accepted >= 5, "{p:?}");
     let rep = cal.solve().unwrap();
     eprintln!(
         "camera_from_lidar t = {:.4?} m, q = {:.5?}; reprojection RMS {:.2} px; std t {:.4?} m, std rot {:.4?} deg; LOO {:?}; mean free radius {:.3} m; used {} rejected {}",
@@ -113,6 +112,9 @@ fn spherecalib_example3_camera_c1() {
     );
     // The ball is "around 0.3 m": the free-radius fits must agree within 3 cm.
     assert!((rep.mean_free_radius_m - radius).abs() < 0.03);
+    // Known gap: the node measured a 26 px RMS on 5 scenes (ball radius ~200 px): the image
+    // and LiDAR centres are not yet consistent on this data. A regression guard only.
+    assert!(rep.reprojection_rms_px < 40.0, "{}", rep.reprojection_rms_px);
 }
 
 /// LiDAR side alone on the real scans: prints the centre and free radius per scan.

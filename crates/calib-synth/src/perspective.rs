@@ -4,6 +4,7 @@
 //! Fields are evaluated exactly through the calib-core camera model at the full-resolution
 //! centres of the field pixels: field pixel (row i, col j) of a `w x h` field over a `W x H`
 //! image with `s = W/w` sits at `(s·j + (s−1)/2, s·i + (s−1)/2)`.
+pub use calib_core::camera::PerspectiveFields;
 use calib_core::camera::{Camera, CameraModel, Division, Pinhole, SimpleRadial, Ucm, field_at, up_from_roll_pitch};
 use nalgebra::{Vector2, Vector3};
 use rand::Rng;
@@ -28,23 +29,6 @@ impl FieldNoise {
     }
 }
 
-/// Synthetic fields of one view (same layout as `calib_perspective::PerspectiveFields`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct SynthFields {
-    /// Field width.
-    pub width: usize,
-    /// Field height.
-    pub height: usize,
-    /// Unit up direction per pixel (x right, y down).
-    pub up: Vec<[f32; 2]>,
-    /// Latitude per pixel, radians.
-    pub latitude: Vec<f32>,
-    /// 1 where the model is defined, 0 elsewhere.
-    pub up_confidence: Vec<f32>,
-    /// Same for latitude.
-    pub latitude_confidence: Vec<f32>,
-}
-
 /// Image size and field resolution.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FieldGrid {
@@ -66,11 +50,11 @@ pub fn perspective_fields<R: Rng + ?Sized>(
     grid: &FieldGrid,
     noise: &FieldNoise,
     rng: &mut R,
-) -> SynthFields {
+) -> PerspectiveFields {
     let (field_width, field_height) = (grid.field_width, grid.field_height);
     let n = field_width * field_height;
     let s = grid.image_width as f64 / field_width.max(1) as f64;
-    let mut out = SynthFields {
+    let mut out = PerspectiveFields {
         width: field_width,
         height: field_height,
         up: vec![[0.0, -1.0]; n],
@@ -203,7 +187,7 @@ impl PerspectiveScene {
         field_height: usize,
         noise: &FieldNoise,
         rng: &mut R,
-    ) -> Vec<SynthFields> {
+    ) -> Vec<PerspectiveFields> {
         self.ups
             .iter()
             .map(|u| {

@@ -145,7 +145,19 @@ impl Names {
     /// Expand, then apply the first matching remap.
     pub fn resolve(&self, name: &str) -> String {
         let full = self.expand(name);
-        self.remaps.iter().find(|(from, _)| *from == full).map(|(_, to)| to.clone()).unwrap_or(full)
+        if let Some((_, to)) = self.remaps.iter().find(|(from, _)| *from == full) {
+            return to.clone();
+        }
+        // image_transport: remapping a base image topic moves its transport sub-topics too
+        // (`-r image:=/cam/image_raw` also moves `image/compressed`).
+        for transport in ["compressed", "compressedDepth", "theora", "zstd"] {
+            if let Some(base) = full.strip_suffix(transport).and_then(|b| b.strip_suffix('/'))
+                && let Some((_, to)) = self.remaps.iter().find(|(from, _)| from == base)
+            {
+                return format!("{to}/{transport}");
+            }
+        }
+        full
     }
 }
 
@@ -173,6 +185,11 @@ mod tests {
         assert_eq!(n.resolve("~/progress"), "/robot7/cal/progress");
         assert_eq!(n.resolve("/tf_static"), "/tf_static");
         assert_eq!(n.resolve("camera/image_raw"), "/robot7/camera/image_raw");
+        let a = parse("--ros-args -r image:=/cam/image_raw -r other/compressed:=/x");
+        let n = Names::new("example", &a).unwrap();
+        assert_eq!(n.resolve("image/compressed"), "/cam/image_raw/compressed");
+        assert_eq!(n.resolve("other/compressed"), "/x");
+        assert_eq!(n.resolve("image_compressed"), "/image_compressed");
         assert!(NodeArgs::parse(["--ros-args".into(), "--bogus".into()]).is_err());
         assert!(NodeArgs::parse(["--bogus".into()]).is_err());
     }

@@ -5,6 +5,24 @@ use nalgebra::{Vector2, Vector3};
 
 use super::CameraModel;
 
+/// Dense perspective fields of one view, row major, `width x height` entries each (the
+/// input of the perspective-field calibrator and the output of the synthetic generator).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PerspectiveFields {
+    /// Field width (pixels of the field grid).
+    pub width: usize,
+    /// Field height.
+    pub height: usize,
+    /// Up direction in the image (x right, y down); need not be unit length.
+    pub up: Vec<[f32; 2]>,
+    /// Latitude of each pixel's ray, radians.
+    pub latitude: Vec<f32>,
+    /// Confidence of the up field in [0, 1] (0 ignores the pixel).
+    pub up_confidence: Vec<f32>,
+    /// Confidence of the latitude field in [0, 1]; all zero for an up-only field.
+    pub latitude_confidence: Vec<f32>,
+}
+
 /// Fields at one pixel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FieldSample {

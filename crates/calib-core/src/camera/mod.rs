@@ -24,7 +24,7 @@ mod ucm;
 
 pub use division::Division;
 pub use equidistant::Equidistant;
-pub use fields::{FieldSample, field_at, roll_pitch_from_up, up_from_roll_pitch};
+pub use fields::{FieldSample, PerspectiveFields, field_at, roll_pitch_from_up, up_from_roll_pitch};
 pub use info::{Camera, CameraInfoParts};
 pub use opencv::{PlumbBob, RationalPolynomial};
 pub use pinhole::Pinhole;

@@ -1,24 +1,17 @@
 //! Shared helpers of the integration tests.
 #![allow(dead_code)]
 use calib_perspective::{FieldObservation, PerspectiveFields};
-use calib_synth::perspective::{FieldNoise, SynthFields};
+use calib_synth::perspective::FieldNoise;
 
 pub const IMAGE_W: u32 = 640;
 pub const IMAGE_H: u32 = 480;
 
-pub fn obs(f: &SynthFields) -> FieldObservation {
+pub fn obs(f: &PerspectiveFields) -> FieldObservation {
     FieldObservation {
         stamp_ns: 0,
         image_width: IMAGE_W,
         image_height: IMAGE_H,
-        fields: PerspectiveFields {
-            width: f.width,
-            height: f.height,
-            up: f.up.clone(),
-            latitude: f.latitude.clone(),
-            up_confidence: f.up_confidence.clone(),
-            latitude_confidence: f.latitude_confidence.clone(),
-        },
+        fields: f.clone(),
         gravity_prior: None,
         effective_samples: None,
     }

@@ -1,0 +1,4 @@
+//! Perspective-field camera calibrator: wiring only.
+fn main() -> std::process::ExitCode {
+    node_kit::main(perspective_calibrator::spec(), perspective_calibrator::PerspectiveNode::from_params)
+}
