@@ -162,6 +162,9 @@ fn solve_and_record<C: Calibrator>(
     solve_time: &impl Fn(u64) -> calib_msgs::builtin_interfaces::Time,
 ) -> Result<bool> {
     let Ok(s) = engine.solve(solve_time(log_time)) else { return Ok(false) };
+    for c in &s.service_calls {
+        log::debug!("bag mode: not calling {}", engine.names.resolve(c.service()));
+    }
     for o in solved_outgoing(&s, result_topic)? {
         let t = engine.names.resolve(&o.topic);
         outputs.record(&t, &o, log_time)?;

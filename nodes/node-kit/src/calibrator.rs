@@ -219,12 +219,45 @@ pub struct Solved<R> {
     pub summary: String,
     /// Quality warnings (diagnostics WARN).
     pub warnings: Vec<String>,
+    /// Services to call with the result (live mode only; a bag run does not call them).
+    pub service_calls: Vec<ServiceCall>,
+}
+
+/// A service call a solve asks for, e.g. storing a camera calibration in the camera driver.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ServiceCall {
+    /// sensor_msgs/srv/SetCameraInfo on `service` (relative names resolve like topics: a camera
+    /// driver serves `<camera namespace>/set_camera_info`). The outcome is logged and a failure
+    /// (no server within 10 s, no answer within 5 s, `success: false`) is a diagnostics warning.
+    SetCameraInfo {
+        /// Service name.
+        service: String,
+        /// The calibration to store.
+        camera_info: calib_msgs::sensor_msgs::CameraInfo,
+    },
+}
+
+impl ServiceCall {
+    /// The service name as given.
+    pub fn service(&self) -> &str {
+        match self {
+            ServiceCall::SetCameraInfo { service, .. } => service,
+        }
+    }
 }
 
 impl<R> Solved<R> {
     /// A result with nothing else.
     pub fn new(result: R, summary: impl Into<String>) -> Self {
-        Solved { result, transforms: vec![], latched: vec![], files: vec![], summary: summary.into(), warnings: vec![] }
+        Solved {
+            result,
+            transforms: vec![],
+            latched: vec![],
+            files: vec![],
+            summary: summary.into(),
+            warnings: vec![],
+            service_calls: vec![],
+        }
     }
 }
 
@@ -235,6 +268,17 @@ pub struct SolveContext {
     pub provenance: Provenance,
     /// Stamp of the newest accepted input (stamp outputs with it, not with wall time).
     pub stamp: Time,
+}
+
+/// How the node is being run, told to the calibrator once before the first input
+/// ([`Calibrator::set_mode`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunMode {
+    /// Subscribed to live DDS topics: streams in `out` are published as they come.
+    Live,
+    /// Reading a bag with `--bag`: streams are recorded into `output.mcap`; anything that should
+    /// cover the whole bag belongs in [`Calibrator::finish_bag`].
+    Bag,
 }
 
 /// A calibrator as node-kit drives it. Implementations wrap a pure estimator.
@@ -254,6 +298,8 @@ pub trait Calibrator: Send + 'static {
     /// with the final calibration (e.g. corrected sensor streams, with [`Outgoing::at_nanos`] set
     /// to each input's log time). They are recorded into `output.mcap`. Default: none.
     fn finish_bag(&mut self, _out: &mut Vec<Outgoing>) {}
+    /// Called once, before the first input, with the mode the node runs in. Default: ignored.
+    fn set_mode(&mut self, _mode: RunMode) {}
     /// Topic of the latched result.
     fn result_topic(&self) -> String {
         "~/result".into()

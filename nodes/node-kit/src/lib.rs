@@ -50,7 +50,9 @@ use calib_msgs::arbicalib_msgs::Provenance;
 use calib_msgs::builtin_interfaces::Time;
 
 pub use args::{Names, NodeArgs};
-pub use calibrator::{Calibrator, Input, InputKind, InputQos, InputSpec, Outgoing, Rejection, SolveContext, Solved};
+pub use calibrator::{
+    Calibrator, Input, InputKind, InputQos, InputSpec, Outgoing, Rejection, RunMode, ServiceCall, SolveContext, Solved,
+};
 pub use context::{DiscoveryEnv, make_context, make_context_with};
 pub use engine::write_atomic;
 pub use params::{ParamError, ParamSpec, ParamValue, Params, Range};
@@ -180,7 +182,8 @@ where
         return Ok(true);
     }
     init_logging(s.args.log_level.as_deref());
-    let cal = build(&s.params).context("building the calibrator from its parameters")?;
+    let mut cal = build(&s.params).context("building the calibrator from its parameters")?;
+    cal.set_mode(if s.args.bag.is_some() { RunMode::Bag } else { RunMode::Live });
     let mut provenance = Provenance {
         robot_id: s.params.str("robot_id").to_string(),
         fleet_id: s.params.str("fleet_id").to_string(),

@@ -12,7 +12,7 @@ use calib_msgs::{rosgraph_msgs, sensor_msgs as s, std_msgs};
 use futures::StreamExt;
 use ros2_client::{Node, Publisher};
 
-use crate::calibrator::{Calibrator, Input, InputKind, InputQos, Outgoing};
+use crate::calibrator::{Calibrator, Input, InputKind, InputQos, Outgoing, ServiceCall};
 use crate::engine::{Engine, Outputs, solved_outgoing};
 use crate::params::Params;
 use crate::raw::{RawCdrBody, name, qos_profile, type_name};
@@ -48,6 +48,7 @@ fn now_wall() -> Time {
 }
 
 /// The estimator thread: owns the calibrator and the outputs.
+#[allow(clippy::too_many_arguments)]
 fn worker<C: Calibrator>(
     mut engine: Engine<C>,
     mut outputs: Outputs,
@@ -55,6 +56,8 @@ fn worker<C: Calibrator>(
     ctl: Receiver<Ctl>,
     counters: Arc<Vec<InputCounters>>,
     publish: tokio::sync::mpsc::UnboundedSender<Vec<(String, Outgoing)>>,
+    calls: tokio::sync::mpsc::UnboundedSender<ServiceCall>,
+    call_failures: Arc<std::sync::Mutex<Vec<String>>>,
     clock: Arc<AtomicI64>,
 ) -> Result<bool> {
     let keys: Vec<String> = engine.specs.iter().map(|s| s.topic.clone()).collect();
@@ -81,6 +84,14 @@ fn worker<C: Calibrator>(
             outputs.record(topic, o, t)?;
         }
         let _ = publish.send(v);
+        for c in &s.service_calls {
+            let _ = calls.send(match c {
+                ServiceCall::SetCameraInfo { service, camera_info } => ServiceCall::SetCameraInfo {
+                    service: engine.names.resolve(service),
+                    camera_info: camera_info.clone(),
+                },
+            });
+        }
         Ok(true)
     };
     loop {
@@ -99,7 +110,8 @@ fn worker<C: Calibrator>(
                         seen_decode[i] = e;
                     }
                     let p = engine.progress(stamp);
-                    let d = engine.diagnostics(stamp, &silent, stale, &[]);
+                    let failed = call_failures.lock().map(|v| v.clone()).unwrap_or_default();
+                    let d = engine.diagnostics(stamp, &silent, stale, &failed);
                     let t = stamp.as_nanos().max(0) as u64;
                     let v = vec![
                         (progress_topic.clone(), Outgoing::stream("~/progress", &p)?),
@@ -392,8 +404,11 @@ pub(crate) async fn run<C: Calibrator>(
     let names = engine.names.clone();
     let worker_clock = clock.clone();
     let worker_counters = counters.clone();
+    let (call_tx, mut call_rx) = tokio::sync::mpsc::unbounded_channel::<ServiceCall>();
+    let call_failures = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let worker_failures = call_failures.clone();
     let worker = tokio::task::spawn_blocking(move || {
-        worker(engine, outputs, data_rx, ctl_rx, worker_counters, pub_tx, worker_clock)
+        worker(engine, outputs, data_rx, ctl_rx, worker_counters, pub_tx, call_tx, worker_failures, worker_clock)
     });
 
     let mut publishers: HashMap<String, Publisher<RawCdrBody>> = HashMap::new();
@@ -425,6 +440,7 @@ pub(crate) async fn run<C: Calibrator>(
             _ = tokio::signal::ctrl_c() => { log::info!("SIGINT: finishing"); break; }
             _ = sigterm.recv() => { log::info!("SIGTERM: finishing"); break; }
             Some(v) = pub_rx.recv() => publish_all(&mut node, &mut publishers, v).await,
+            Some(c) = call_rx.recv() => start_call(&mut node, &dp, c, call_failures.clone()),
             _ = tick.tick() => {
                 let use_sim = matches!(node.get_parameter("use_sim_time"), Some(ros2_client::ParameterValue::Boolean(true)));
                 let sim = sim_clock.load(Ordering::Relaxed);
@@ -469,6 +485,70 @@ pub(crate) async fn run<C: Calibrator>(
     let _ = spinner.await;
     drop(node);
     Ok(produced)
+}
+
+/// Start a service call in its own task: wait (at most 10 s) until a server is discovered on the
+/// request and reply topics, then call (at most 5 s). Failures are logged and kept for
+/// diagnostics (a later success on the same service clears them).
+fn start_call(
+    node: &mut Node,
+    dp: &ros2_client::dds::rustdds::DomainParticipant,
+    call: ServiceCall,
+    failures: Arc<std::sync::Mutex<Vec<String>>>,
+) {
+    let service = call.service().to_string();
+    let record = move |service: &str, outcome: std::result::Result<String, String>| {
+        let Ok(mut f) = failures.lock() else { return };
+        f.retain(|m| !m.starts_with(&format!("{service}:")));
+        match outcome {
+            Ok(m) => log::info!("{service}: {m}"),
+            Err(m) => {
+                log::warn!("{service}: {m}");
+                f.push(format!("{service}: {m}"));
+            }
+        }
+    };
+    let ServiceCall::SetCameraInfo { camera_info, .. } = call;
+    let q = qos_profile(Qos { depth: 10, ..Qos::DEFAULT });
+    let client = match name(&service).and_then(|n| {
+        node.create_client::<crate::srv::SetCameraInfoRequest, crate::srv::SetCameraInfoResponse>(
+            ros2_client::ServiceMapping::Enhanced,
+            &n,
+            &ros2_client::ServiceTypeName::new("sensor_msgs", "SetCameraInfo"),
+            q.clone(),
+            q,
+        )
+        .map_err(|e| anyhow!("creating client: {e:?}"))
+    }) {
+        Ok(c) => c,
+        Err(e) => return record(&service, Err(format!("set_camera_info not called: {e:#}"))),
+    };
+    let dp = dp.clone();
+    tokio::spawn(async move {
+        let base = service.trim_start_matches('/');
+        let (rq, rr) = (format!("rq/{base}Request"), format!("rr/{base}Reply"));
+        let t0 = Instant::now();
+        loop {
+            let reader = dp.discovered_readers().iter().any(|r| r.subscription_topic_data.topic_name == rq);
+            let writer = dp.discovered_writers().iter().any(|w| w.publication_topic_data.topic_name == rr);
+            if reader && writer {
+                break;
+            }
+            if t0.elapsed() > Duration::from_secs(10) {
+                return record(&service, Err("set_camera_info not called: no server discovered in 10 s".into()));
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        // Discovery on both sides can lag the match by a moment.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let req = crate::srv::SetCameraInfoRequest { camera_info };
+        match tokio::time::timeout(Duration::from_secs(5), client.async_call_service(req)).await {
+            Ok(Ok(r)) if r.success => record(&service, Ok(format!("set_camera_info accepted: {}", r.status_message))),
+            Ok(Ok(r)) => record(&service, Err(format!("set_camera_info refused: {}", r.status_message))),
+            Ok(Err(e)) => record(&service, Err(format!("set_camera_info failed: {e:?}"))),
+            Err(_) => record(&service, Err("set_camera_info: no answer in 5 s".into())),
+        }
+    });
 }
 
 async fn publish_all(node: &mut Node, pubs: &mut HashMap<String, Publisher<RawCdrBody>>, v: Vec<(String, Outgoing)>) {
