@@ -25,4 +25,7 @@ perspective_calibrator:
     camera_from_imu_xyzw: [0.0, 0.0, 0.0, 1.0]
     camera_name: camera
     publish_overlay: true
+    # a camera driver's SetCameraInfo service to store the result in (live only; empty: never)
+    set_camera_info_service: ""
+    set_camera_info_when: converged
     seed: 1

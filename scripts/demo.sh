@@ -33,4 +33,8 @@ $B/perspective_calibrator --bag bags/perspective_fields.mcap --output-dir calib_
   -r fields/latitude_confidence:=/camera/fields/latitude_confidence \
   -r camera_info:=/camera/camera_info -p field_source:=external -p model:=division
 
+echo; echo "== perspective_calibrator on bags/perspective_rendered.mcap (built-in classical extractor: lines, vanishing points)"
+$B/perspective_calibrator --bag bags/perspective_rendered.mcap --output-dir calib_out/perspective_calibrator_classical \
+  --ros-args --params-file config/perspective_calibrator.yaml -r image:=/camera/image_raw -r camera_info:=/camera/camera_info
+
 echo; echo "Results: calib_out/<node>/{result.yaml,result.json,output.mcap,...}"

@@ -87,7 +87,10 @@ for topic, n in counts.items():
     check(f"count {topic}", n > 0, f"{n} messages")
 
 if servers:
-    spin_until(lambda: requests, 20)
+    # The call for the solve just requested follows its answer (discovery wait + 0.3 s).
+    n_before = len(requests)
+    spin_until(lambda: len(requests) > n_before, 20)
+    spin_until(lambda: False, 1.0)
     check("set_camera_info_called", bool(requests), describe(requests[-1]) if requests else "never called")
 
 node.destroy_node()

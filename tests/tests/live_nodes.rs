@@ -228,6 +228,10 @@ fn perspective_calibrator_live_calls_set_camera_info() {
         "model:=division",
         "-p",
         "set_camera_info_service:=/camera/set_camera_info",
+        // The 8-frame fixture does not reach the stream's convergence criterion (the default
+        // gate for storing a calibration in the driver); store after every solve here.
+        "-p",
+        "set_camera_info_when:=every_solve",
     ];
     let r = run(
         "perspective_calibrator",

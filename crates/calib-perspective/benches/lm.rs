@@ -29,6 +29,7 @@ fn calibrator(kind: FieldCameraKind, model: FieldModel, n: usize) -> Calibrator 
             },
             gravity_prior: None,
             effective_samples: None,
+            intrinsics_sigma_floor: None,
         };
         cal.push(&o).unwrap_or_else(|e| panic!("{e}"));
     }

@@ -16,6 +16,7 @@ fn obs(f: &PerspectiveFields) -> FieldObservation {
         fields: f.clone(),
         gravity_prior: None,
         effective_samples: None,
+        intrinsics_sigma_floor: None,
     }
 }
 

@@ -50,6 +50,7 @@ fn main() {
                 },
                 gravity_prior: None,
                 effective_samples: None,
+                intrinsics_sigma_floor: None,
             })
             .unwrap();
         }

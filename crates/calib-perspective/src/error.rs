@@ -110,6 +110,16 @@ pub enum Error {
         /// Near-vertical segments.
         candidates: usize,
     },
+    /// Classical extraction: the chosen vertical direction is implausibly far from image-up.
+    #[error(
+        "no plausible vertical: the Manhattan axis closest to image-up is {tilt_deg:.1} deg from it (limit {max_deg:.1} deg); give an IMU gravity prior"
+    )]
+    VerticalTooTilted {
+        /// Angle between the chosen up direction and the camera's −y axis, degrees.
+        tilt_deg: f64,
+        /// Limit, degrees.
+        max_deg: f64,
+    },
     /// A camera model could not be built.
     #[error("camera model: {0}")]
     Camera(#[from] CameraError),

@@ -31,6 +31,11 @@ pub struct FieldObservation {
     /// correlated (a classical field built from L segments has about L). `None`: every
     /// pixel independent. The covariance is inflated by (used pixels) / this.
     pub effective_samples: Option<f64>,
+    /// Lower bound on the σ of this view's own intrinsics evidence `(σ of log f, σ of k)`,
+    /// used by the streaming gate and keyframe fusion (not by the batch solve): fields rendered
+    /// from a model (the classical extractor) carry model errors (principal point, scene lines
+    /// that are not quite orthogonal) that their residuals cannot show. `None`: no floor.
+    pub intrinsics_sigma_floor: Option<[f64; 2]>,
 }
 
 /// One field pixel prepared for the solver (compact; offsets in full-resolution pixels
@@ -58,6 +63,8 @@ pub(crate) struct View {
     /// Covariance inflation for correlated pixels (>= 1).
     pub inflation: f64,
     pub has_latitude: bool,
+    /// Floor of the view's own intrinsics σ (log f, k) for the streaming gate.
+    pub sigma_floor: Option<[f64; 2]>,
 }
 
 /// Minimum usable pixels per view.
@@ -164,5 +171,6 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
         up_prior,
         inflation,
         has_latitude,
+        sigma_floor: obs.intrinsics_sigma_floor.filter(|f| f.iter().all(|v| v.is_finite() && *v >= 0.0)),
     })
 }

@@ -5,7 +5,9 @@
 //! # Entry points
 //! - [`Calibrator`] (`new` / `push` / `progress` / `solve`): batch solve over N >= 1 views.
 //! - [`stream::StreamingCalibrator`]: per-frame gravity, zoom gate, keyframes (spec §7).
-//! - [`classical::extract_fields`]: training-free fields from a grey image (spec §6.1).
+//! - [`classical::extract_fields`] / [`classical::extract_fields_with`]: training-free fields
+//!   from a grey image (spec §6.1, §6.2: LSD-style segments, vanishing points, Manhattan frame
+//!   with focal and distortion, dense fields).
 //! - [`fields_for_camera`]: exact fields of any `calib_core` camera model (ground truth).
 //!
 //! # Conventions
@@ -38,7 +40,10 @@
 //! Sandwich covariance `H⁻¹ M H⁻¹` at the solution (M = Σ per-pixel score outer products),
 //! which is honest for Huber weights and unknown noise scale when pixels are independent; a
 //! view's `effective_samples` inflates its contribution by `P / P_eff` for correlated
-//! (e.g. classical, segment-based) fields.
+//! (e.g. classical, segment-based) fields. A view whose residuals are smaller than the stated
+//! noise (`up_sigma`, `latitude_sigma`; e.g. fields rendered from a model, which fit exactly)
+//! contributes its nominal information `H` instead of its (too small) score spread, so an exact
+//! fit never reads as infinite certainty.
 #![deny(missing_docs)]
 
 pub mod classical;

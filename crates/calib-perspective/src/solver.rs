@@ -104,6 +104,9 @@ fn add_outer<const N: usize>(h: &mut [[f64; 4]; 4], a: f64, j: &[f64; 4]) {
     }
 }
 
+/// Below this many pixels in total a linearisation runs on one thread.
+const PARALLEL_MIN_PIXELS: usize = 40_000;
+
 impl Settings {
     pub fn p(&self) -> usize {
         self.model.num_intrinsics()
@@ -253,13 +256,44 @@ impl Settings {
     }
 
     pub fn cost(&self, views: &[View], s: &State) -> f64 {
-        let data: f64 = views.iter().zip(&s.ups).map(|(v, u)| self.lin_view(v, u, s.l, s.k, false, false).cost).sum();
+        let data: f64 = self.lin_views(views, s, false, false).iter().map(|l| l.cost).sum();
         data + self.intrinsics_prior(s.l, s.k).0
     }
 
+    /// Linearise every view, on up to `available_parallelism()` threads when there is enough
+    /// work (views are independent given the state; results are in view order, so the sums
+    /// are bit-identical to a serial run).
+    fn lin_views(&self, views: &[View], s: &State, jac: bool, meat: bool) -> Vec<ViewLin> {
+        let pixels: usize = views.iter().map(|v| v.px.len()).sum();
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(views.len());
+        if threads <= 1 || pixels < PARALLEL_MIN_PIXELS {
+            return views.iter().zip(&s.ups).map(|(v, u)| self.lin_view(v, u, s.l, s.k, jac, meat)).collect();
+        }
+        let chunk = views.len().div_ceil(threads);
+        std::thread::scope(|sc| {
+            let handles: Vec<_> = views
+                .chunks(chunk)
+                .zip(s.ups.chunks(chunk))
+                .map(|(vs, us)| {
+                    sc.spawn(move || {
+                        vs.iter().zip(us).map(|(v, u)| self.lin_view(v, u, s.l, s.k, jac, meat)).collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            let mut out = Vec::with_capacity(views.len());
+            for (h, (vs, us)) in handles.into_iter().zip(views.chunks(chunk).zip(s.ups.chunks(chunk))) {
+                // A panicking worker cannot happen short of a bug; fall back to a serial run.
+                match h.join() {
+                    Ok(v) => out.extend(v),
+                    Err(_) => out.extend(vs.iter().zip(us).map(|(v, u)| self.lin_view(v, u, s.l, s.k, jac, meat))),
+                }
+            }
+            out
+        })
+    }
+
     pub fn build(&self, views: &[View], s: &State, meat: bool) -> (f64, Vec<ViewLin>) {
-        let lins: Vec<ViewLin> =
-            views.iter().zip(&s.ups).map(|(v, u)| self.lin_view(v, u, s.l, s.k, true, meat)).collect();
+        let lins = self.lin_views(views, s, true, meat);
         let cost = lins.iter().map(|l| l.cost).sum::<f64>() + self.intrinsics_prior(s.l, s.k).0;
         (cost, lins)
     }
@@ -396,11 +430,18 @@ impl Settings {
         let mut br = DMatrix::zeros(dim, dim);
         for (i, (l, v)) in lins.iter().zip(views).enumerate() {
             let idx = |a: usize| if a < 2 { 2 * i + a } else { 2 * n + a - 2 };
+            // Noise floor: a view whose residuals are smaller than the stated field noise
+            // (`up_sigma`, `latitude_sigma`) gets the nominal information, not more. Fields
+            // rendered from a model (the classical extractor) fit exactly; their evidence is
+            // limited by the stated noise and the effective sample count.
+            let tr = |mm: &[[f64; 4]; 4]| (0..2 + p).map(|a| mm[a][a]).sum::<f64>();
+            let below_floor = tr(&l.meat) < tr(&l.bread);
             for a in 0..2 + p {
                 for b in 0..2 + p {
                     h[(idx(a), idx(b))] += l.h[a][b];
                     br[(idx(a), idx(b))] += l.bread[a][b];
-                    m[(idx(a), idx(b))] += l.meat[a][b] * v.inflation;
+                    let meat = if below_floor { l.bread[a][b] } else { l.meat[a][b] };
+                    m[(idx(a), idx(b))] += meat * v.inflation;
                 }
             }
         }

@@ -172,12 +172,18 @@ pub struct StreamingCalibrator {
     bins: BTreeSet<(i64, i64)>,
     since_joint: usize,
     rejections: usize,
+    /// The current run of gate-refused frames (the new window if they trigger a reset).
+    refused: Vec<View>,
     history: Vec<[f64; 2]>,
     last_up: Option<Vector3<f64>>,
     frames: usize,
     resets: usize,
     marginalised: usize,
 }
+
+/// A frame whose information gain on the intrinsics is below this (nats) carries no
+/// intrinsics evidence.
+const NEGLIGIBLE_INFO_GAIN: f64 = 1e-4;
 
 /// χ²_p(0.99) for p = 1, 2.
 const CHI2_99: [f64; 2] = [6.635, 9.210];
@@ -217,6 +223,7 @@ impl StreamingCalibrator {
             bins: BTreeSet::new(),
             since_joint: 0,
             rejections: 0,
+            refused: Vec::new(),
             history: Vec::new(),
             last_up: None,
             frames: 0,
@@ -254,25 +261,44 @@ impl StreamingCalibrator {
         self.bins.clear();
         self.since_joint = 0;
         self.rejections = 0;
+        self.refused.clear();
         self.history.clear();
     }
 
     fn bootstrap(&mut self, view: View) -> Result<FrameDecision, Error> {
+        self.bootstrap_many(vec![view])
+    }
+
+    /// Initialise the intrinsics from `views` jointly (one frame at start-up; after a reset,
+    /// the run of mutually consistent frames the gate refused).
+    fn bootstrap_many(&mut self, views: Vec<View>) -> Result<FrameDecision, Error> {
         let (w, h) = self.image.ok_or(Error::NoViews)?;
-        let r =
-            solve_views(&self.cfg.base, std::slice::from_ref(&view), w, h, None, None, self.cfg.base.max_iterations)?;
+        let r = solve_views(&self.cfg.base, &views, w, h, None, None, self.cfg.base.max_iterations)?;
         let cov = match (&r.observability, self.intr_cov(&r)) {
             (Observability::Observable, Some(c)) => c,
             (o, _) => return Ok(FrameDecision::NotObservable { reason: format!("{o:?}") }),
         };
         let l = r.estimate.focal_px.unwrap_or(1.0).ln();
-        let up = r.estimate.views[0].up_in_camera;
-        let info = cov.clone().try_inverse().unwrap_or_else(|| DMatrix::zeros(self.p(), self.p()));
+        let n = views.len() as f64;
+        let mut cov = cov;
+        // The announced floors of the views' own evidence, averaged over the views.
+        let floors: Vec<[f64; 2]> = views.iter().filter_map(|v| v.sigma_floor).collect();
+        if floors.len() == views.len() {
+            for a in 0..self.p() {
+                let f2 = floors.iter().map(|f| f[a] * f[a]).sum::<f64>() / (n * n);
+                cov[(a, a)] = cov[(a, a)].max(f2);
+            }
+        }
+        // Each keyframe carries its share of the joint information.
+        let info = cov.clone().try_inverse().unwrap_or_else(|| DMatrix::zeros(self.p(), self.p())) / n;
         self.intr = Some(([l, r.estimate.distortion], cov));
-        self.bins.insert(self.bin_of(&up));
-        self.keyframes.push(Keyframe { view, up, info });
+        for (view, est) in views.into_iter().zip(&r.estimate.views) {
+            let up = est.up_in_camera;
+            self.bins.insert(self.bin_of(&up));
+            self.keyframes.push(Keyframe { view, up, info: info.clone() });
+            self.last_up = Some(up);
+        }
         self.history.push([l, r.estimate.distortion]);
-        self.last_up = Some(up);
         Ok(FrameDecision::Bootstrap)
     }
 
@@ -322,25 +348,39 @@ impl StreamingCalibrator {
             return Ok(self.result_with(stamp_ns, up, FrameDecision::Tracked { info_gain: 0.0 }));
         };
         let sigma_frame = &bi * &meat * &bi;
-        let sigma_n = sigma_frame.view((2, 2), (p, p)).into_owned();
+        let mut sigma_n = sigma_frame.view((2, 2), (p, p)).into_owned();
+        if let Some(fl) = view.sigma_floor {
+            for a in 0..p {
+                sigma_n[(a, a)] = sigma_n[(a, a)].max(fl[a] * fl[a]);
+            }
+        }
         let delta = step.rows(2, p).into_owned();
         let d2 = (sigma_n.clone() + &cov).lu().solve(&delta).map_or(f64::INFINITY, |x| delta.dot(&x));
         let threshold = CHI2_99[p - 1];
         if d2 > threshold {
             self.rejections += 1;
+            self.refused.push(view);
             if self.rejections >= self.cfg.reset_after_rejections {
+                let run = std::mem::take(&mut self.refused);
                 self.reset();
                 self.resets += 1;
-                let _ = self.bootstrap(view)?;
+                let _ = self.bootstrap_many(run)?;
                 return Ok(self.result(stamp_ns, FrameDecision::Reset { d2 }));
             }
             return Ok(self.result_with(stamp_ns, up, FrameDecision::GateRejected { d2, threshold }));
         }
-        self.rejections = 0;
         let lam = cov.clone().try_inverse().unwrap_or_else(|| DMatrix::zeros(p, p));
         let s_n = sigma_n.clone().try_inverse().unwrap_or_else(|| DMatrix::zeros(p, p));
         let post = &lam + &s_n;
         let info_gain = logdet(&post) - logdet(&lam);
+        if info_gain.is_nan() || info_gain <= NEGLIGIBLE_INFO_GAIN {
+            // No intrinsics evidence (e.g. an up field only): it can neither confirm nor
+            // contradict the estimate, so it does not clear a run of gate rejections and is
+            // never a keyframe (its gravity relies entirely on the current intrinsics).
+            return Ok(self.result_with(stamp_ns, up, FrameDecision::Tracked { info_gain }));
+        }
+        self.rejections = 0;
+        self.refused.clear();
         let bin = self.bin_of(&up);
         let new_bin = !self.bins.contains(&bin);
         if !(info_gain > self.cfg.info_gain_threshold || new_bin) {

@@ -1,11 +1,14 @@
 //! `calib synth perspective-*` scenarios written as rosbag2 MCAP bags, with ground truth as JSON in
 //! the bag's custom_data (key `ground_truth`).
 //!
-//! - `perspective-rendered`: 8-bit grey images (320x240) of a synthetic Manhattan scene (random
+//! - `perspective-rendered`: 8-bit grey images (640x480) of a synthetic Manhattan scene (random
 //!   axis-aligned 3D segments) through a pinhole camera of vfov 60°, one view every 0.5 s with
 //!   known roll and pitch, on `/camera/image_raw`, plus an uncalibrated `/camera/camera_info`
 //!   (size only, K zero). Bad input mixed in: a blank frame (no lines), a frame with an
-//!   unsupported encoding and a truncated frame.
+//!   unsupported encoding and a truncated frame. `perspective-rendered-division` and
+//!   `-division-strong` render through a division camera (λ = −0.1, −0.25: curved lines);
+//!   `perspective-rendered-zoom` multiplies the focal length by 1.3 half-way through (per-view
+//!   `focal_px` in the ground truth).
 //! - `perspective-fields`: external perspective fields (as a learned network would publish them)
 //!   of a division camera (λ = −0.1, vfov 55°, 640x480) at 80x60 (scale 8) with 1° noise and
 //!   10 % outliers: `/camera/fields/up` (32FC2), `/camera/fields/latitude` (32FC1, radians),
@@ -33,6 +36,15 @@ pub const SCENARIOS: &[(&str, &str)] = &[
         "rendered 640x480 Manhattan-scene images, pinhole vfov 60 deg, 2 Hz, known roll/pitch; plus a blank, a wrongly encoded and a truncated frame",
     ),
     (
+        "perspective-rendered-division",
+        "as perspective-rendered through a division camera (lambda -0.1, vfov 60 deg): curved lines",
+    ),
+    (
+        "perspective-rendered-division-strong",
+        "as perspective-rendered through a division camera (lambda -0.25, vfov 60 deg)",
+    ),
+    ("perspective-rendered-zoom", "as perspective-rendered, but the camera zooms (focal x1.3) half-way through"),
+    (
         "perspective-fields",
         "external up/latitude fields (32FC2/32FC1, 80x60 of 640x480) of a division camera (lambda -0.1), 1 deg noise, 10 % outliers; plus a wrong-resolution and a NaN view",
     ),
@@ -46,6 +58,12 @@ pub const RENDERED_VFOV_DEG: f64 = 60.0;
 pub const RENDERED_LINES: usize = 60;
 /// View rate of both scenarios, Hz.
 pub const VIEW_RATE_HZ: f64 = 2.0;
+/// Division parameter of `perspective-rendered-division`.
+pub const RENDERED_DIVISION_LAMBDA: f64 = -0.1;
+/// Division parameter of `perspective-rendered-division-strong`.
+pub const RENDERED_DIVISION_STRONG_LAMBDA: f64 = -0.25;
+/// Focal factor applied half-way through `perspective-rendered-zoom`.
+pub const RENDERED_ZOOM_FACTOR: f64 = 1.3;
 /// Image size of `perspective-fields`.
 pub const FIELDS_IMAGE_SIZE: (u32, u32) = (640, 480);
 /// Field size of `perspective-fields` (scale 8).
@@ -65,7 +83,16 @@ const FRAME: &str = "camera_optical";
 /// Returns the number of messages written.
 pub fn write(name: &str, path: &Path, seed: u64, duration_s: Option<f64>) -> Option<Result<u64, BagError>> {
     match name {
-        "perspective-rendered" => Some(write_rendered(path, seed, duration_s.unwrap_or(6.0))),
+        "perspective-rendered" => Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), 0.0, 1.0)),
+        "perspective-rendered-division" => {
+            Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), RENDERED_DIVISION_LAMBDA, 1.0))
+        }
+        "perspective-rendered-division-strong" => {
+            Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), RENDERED_DIVISION_STRONG_LAMBDA, 1.0))
+        }
+        "perspective-rendered-zoom" => {
+            Some(write_rendered(path, name, seed, duration_s.unwrap_or(8.0), 0.0, RENDERED_ZOOM_FACTOR))
+        }
         "perspective-fields" => Some(write_fields(path, seed, duration_s.unwrap_or(4.0))),
         _ => None,
     }
@@ -106,12 +133,22 @@ fn view_json(ns: i64, roll: f64, pitch: f64) -> serde_json::Value {
     })
 }
 
-fn write_rendered(path: &Path, seed: u64, duration_s: f64) -> Result<u64, BagError> {
+fn write_rendered(
+    path: &Path,
+    name: &str,
+    seed: u64,
+    duration_s: f64,
+    lambda: f64,
+    zoom: f64,
+) -> Result<u64, BagError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (w, h) = RENDERED_SIZE;
     let f = h as f64 / 2.0 / (RENDERED_VFOV_DEG.to_radians() / 2.0).tan();
     let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
-    let cam: Camera = Pinhole { fx: f, fy: f, cx, cy }.into();
+    let camera = |f: f64| -> Camera {
+        let pin = Pinhole { fx: f, fy: f, cx, cy };
+        if lambda == 0.0 { pin.into() } else { Division { k_matrix: pin, lambda }.into() }
+    };
     let mut bw = BagWriter::create(path, WriteOptions::default())?;
     bw.add_topic("/camera/image_raw", "sensor_msgs/msg/Image", Qos::SENSOR)?;
     bw.add_topic("/camera/camera_info", "sensor_msgs/msg/CameraInfo", Qos::SENSOR)?;
@@ -122,8 +159,9 @@ fn write_rendered(path: &Path, seed: u64, duration_s: f64) -> Result<u64, BagErr
     for i in 0..n {
         let ns = START_NS + i as i64 * dt_ns;
         let (roll, pitch, yaw) = pose(i, n, &mut rng);
+        let fi = if i >= n / 2 { f * zoom } else { f };
         let data = render_manhattan(
-            &cam,
+            &camera(fi),
             &camera_from_world(roll, pitch, yaw),
             w as usize,
             h as usize,
@@ -134,7 +172,9 @@ fn write_rendered(path: &Path, seed: u64, duration_s: f64) -> Result<u64, BagErr
             Image { header: header(ns), height: h, width: w, encoding: "mono8".into(), is_bigendian: 0, step: w, data };
         bw.write("/camera/image_raw", ns as u64, &img)?;
         bw.write("/camera/camera_info", ns as u64, &size_info(ns, w, h))?;
-        views.push(view_json(ns, roll, pitch));
+        let mut vj = view_json(ns, roll, pitch);
+        vj["focal_px"] = serde_json::json!(fi);
+        views.push(vj);
         // Bad frames half-way between the good ones (outside the node's default rate limit).
         let bns = ns + dt_ns / 2;
         let bad_img = match i {
@@ -150,9 +190,11 @@ fn write_rendered(path: &Path, seed: u64, duration_s: f64) -> Result<u64, BagErr
         }
     }
     let gt = serde_json::json!({
-        "scenario": "perspective-rendered", "seed": seed,
-        "camera": { "model": "pinhole", "focal_px": f, "distortion": 0.0, "cx_px": cx, "cy_px": cy,
-                    "width": w, "height": h, "vfov_rad": RENDERED_VFOV_DEG.to_radians() },
+        "scenario": name, "seed": seed,
+        "camera": { "model": if lambda == 0.0 { "pinhole" } else { "division" }, "focal_px": f,
+                    "distortion": lambda, "cx_px": cx, "cy_px": cy,
+                    "width": w, "height": h, "vfov_rad": RENDERED_VFOV_DEG.to_radians(),
+                    "zoom_factor_after_half": zoom },
         "lines_per_view": RENDERED_LINES,
         "views": views, "bad_frames": bad,
         "topics": { "image": "/camera/image_raw", "camera_info": "/camera/camera_info" },

@@ -7,7 +7,13 @@
 //! - `image` (sensor_msgs/Image; mono8, rgb8, bgr8, ... see calib-convert) and
 //!   `image/compressed` (sensor_msgs/CompressedImage, PNG or JPEG). With `field_source:
 //!   classical` each frame (at most one per `min_frame_interval_s`) goes through the built-in
-//!   training-free extractor (line segments, vanishing points, dense fields). With `external`
+//!   training-free extractor (LSD-style segments with NFA validation, vanishing points by
+//!   RANSAC, a Manhattan frame whose orthogonality gives the focal length, refined jointly with
+//!   the distortion of the chosen `model`; dense fields rendered from it). The running
+//!   intrinsics undistort each new frame's segments before its vanishing points are searched
+//!   (the alternation of spec §6.2), and an IMU gravity picks the vertical axis (else the axis
+//!   closest to image up; beyond about 35° of roll and pitch together a Manhattan scene alone is
+//!   ambiguous). With `external`
 //!   the images are only used for the overlay. Remap both when you remap one (node-kit remaps
 //!   topic by topic).
 //! - `camera_info` (optional): the image size, and the principal point when K is non-zero
@@ -67,14 +73,15 @@ use calib_msgs::builtin_interfaces::Time;
 use calib_msgs::geometry_msgs::{Vector3 as RosVector3, Vector3Stamped};
 use calib_msgs::sensor_msgs::{CameraInfo, Image};
 use calib_msgs::std_msgs::Header;
-use calib_perspective::classical::{ClassicalConfig, GrayImage, extract_fields};
+use calib_perspective::classical::{ClassicalConfig, ExtractionHint, GrayImage, extract_fields_with};
 use calib_perspective::stream::{FrameDecision, StreamConfig, StreamingCalibrator};
 use calib_perspective::{
     Config, FieldModel, FieldObservation, FocalPrior, GravityPrior, Observability, PerspectiveFields, Report,
 };
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 use node_kit::{
-    Calibrator, Input, InputKind, InputSpec, NodeSpec, Outgoing, ParamSpec, Params, Rejection, SolveContext, Solved,
+    Calibrator, Input, InputKind, InputSpec, NodeSpec, Outgoing, ParamSpec, Params, Rejection, ServiceCall,
+    SolveContext, Solved,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -175,6 +182,12 @@ pub fn spec() -> NodeSpec {
                 .describe("rotation from the IMU frame into the camera optical frame (quaternion x y z w)"),
             ParamSpec::string("camera_name", "camera").describe("camera_name in camera.yaml"),
             ParamSpec::bool("publish_overlay", true).describe("latched ~/overlay image and overlay.png"),
+            ParamSpec::string("set_camera_info_service", "").describe(
+                "a camera driver's sensor_msgs/srv/SetCameraInfo (e.g. camera/set_camera_info) to store the calibration in, live only; empty: never called",
+            ),
+            ParamSpec::string("set_camera_info_when", "converged")
+                .choices(&["converged", "every_solve"])
+                .describe("call set_camera_info_service only once the stream has converged, or after every solve"),
             ParamSpec::int("seed", 1)
                 .range(0.0, 1e15)
                 .describe("seed of the vanishing-point RANSAC (deterministic results)"),
@@ -231,6 +244,7 @@ pub struct PerspectiveNode {
     camera_from_imu: UnitQuaternion<f64>,
     camera_name: String,
     publish_overlay: bool,
+    set_camera_info: Option<(String, bool)>,
     stream_cfg: StreamConfig,
     stream: Option<StreamingCalibrator>,
     rng: ChaCha8Rng,
@@ -284,6 +298,9 @@ impl PerspectiveNode {
             camera_from_imu: UnitQuaternion::from_quaternion(quat),
             camera_name: p.str("camera_name").to_string(),
             publish_overlay: p.bool("publish_overlay"),
+            set_camera_info: Some(p.str("set_camera_info_service"))
+                .filter(|s| !s.is_empty())
+                .map(|s| (s.to_string(), p.str("set_camera_info_when") == "converged")),
             stream_cfg,
             stream: None,
             rng: ChaCha8Rng::seed_from_u64(p.i64("seed") as u64),
@@ -366,17 +383,30 @@ impl PerspectiveNode {
         self.last_frame_ns = Some(ns);
         let img = GrayImage::from_u8(px.width as usize, px.height as usize, &px.data)
             .map_err(|e| Rejection::new("image_too_small", e.to_string()))?;
+        let model = self.stream_cfg.base.model;
         let cfg = ClassicalConfig {
             field_scale: self.field_scale,
             principal_point: self.principal_point,
+            model,
+            estimate_distortion: model != FieldModel::Pinhole,
             ..ClassicalConfig::default()
         };
-        let fields = match extract_fields(&img, &cfg, &mut self.rng) {
+        // Alternation across frames (spec §6.2): the running intrinsics undistort this frame's
+        // segments before its vanishing points are searched; the IMU picks the vertical axis.
+        let prog = self.stream.as_ref().map(|s| s.progress());
+        let gravity = self.gravity_prior(ns);
+        let hint = ExtractionHint {
+            gravity_in_camera: gravity.map(|g| g.gravity_in_camera),
+            focal_px: prog.as_ref().and_then(|p| p.focal_px),
+            distortion: prog.as_ref().and_then(|p| p.distortion),
+        };
+        let fields = match extract_fields_with(&img, &cfg, &hint, &mut self.rng) {
             Ok(f) => f,
             Err(e) => {
                 let key = match e {
                     calib_perspective::Error::TooFewSegments { .. } => "no_lines",
                     calib_perspective::Error::NoVerticalVanishingPoint { .. } => "no_vertical_vanishing_point",
+                    calib_perspective::Error::VerticalTooTilted { .. } => "vertical_ambiguous",
                     _ => "extraction_failed",
                 };
                 return Err(self.skip(stamp, None, Rejection::new(key, e.to_string())));
@@ -384,7 +414,7 @@ impl PerspectiveNode {
         };
         let mut obs = fields.observation;
         obs.stamp_ns = ns;
-        obs.gravity_prior = self.gravity_prior(ns);
+        obs.gravity_prior = gravity;
         self.push_view(stamp, frame_id, obs, Some(px), out)
     }
 
@@ -553,6 +583,7 @@ impl PerspectiveNode {
             fields,
             gravity_prior: self.gravity_prior(ns),
             effective_samples: None,
+            intrinsics_sigma_floor: None,
         };
         let frame = img.header.frame_id.clone();
         self.push_view(stamp, &frame, obs, None, out)
@@ -751,6 +782,11 @@ impl Calibrator for PerspectiveNode {
             s.warnings.push(format!("{:?}", rep.observability));
         }
         s.files.push(("camera.yaml".into(), camera_yaml(&info, &self.camera_name).into_bytes()));
+        if let Some((service, only_converged)) = &self.set_camera_info
+            && (prog.converged || !only_converged)
+        {
+            s.service_calls.push(ServiceCall::SetCameraInfo { service: service.clone(), camera_info: info.clone() });
+        }
         s.latched.push(Outgoing::latched("~/camera_info", &info)?);
         if self.publish_overlay
             && let Some((ns, px)) = &self.keyframe_image

@@ -99,13 +99,11 @@ fn rendered_pinhole_scene_recovers_focal_and_gravity_and_counts_bad_frames() {
     assert!((f / f_true - 1.0).abs() < 0.02, "focal {f} vs {f_true}\n{stderr}");
     let errs = gravity_errors_deg(&r, &gt);
     eprintln!("rendered: gravity errors {errs:?} deg\n{stderr}");
-    // Measured (seed 3, 640x480, 60 segments per view): 4 of 12 views become keyframes (6 are
-    // refused by the intrinsics gate), focal 417.0 vs 415.7 px (0.3 %); gravity errors 0.16 and
-    // 0.43 deg on two keyframes but 23 and 88 deg on the other two: a known defect of the
-    // classical extractor's vertical-VP choice on these rendered scenes (see the report). The
-    // assertion keeps the good views honest without hiding the defect.
-    let good = errs.iter().filter(|&&e| e < 0.5).count();
-    assert!(good >= 2, "only {good} views within 0.5 deg: {errs:?}");
+    // Measured (seed 3, 640x480, 60 segments per view, LSD + Manhattan-frame extractor): 11 of 12
+    // views are keyframes (one refused by the gate at d2 20.9), f 416.5 vs 415.7 px (+0.2 %),
+    // gravity errors 0.02-0.20 deg. The target, on every keyframe: 0.5 deg.
+    assert!(errs.len() >= 8, "only {} keyframes: {errs:?}", errs.len());
+    assert!(errs.iter().all(|&e| e < 0.5), "gravity errors {errs:?}");
     // The three bad frames are counted by reason and the node still produced its result.
     for reason in ["no_lines", "image_unsupported_encoding", "image_too_short"] {
         assert!(stderr.contains(reason), "summary lacks {reason}: {stderr}");
@@ -227,11 +225,65 @@ fn blank_images_only_give_no_result_with_a_reason() {
 #[ignore]
 fn write_fixture_bags() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../bags");
-    for (name, file, seed) in
-        [("perspective-rendered", "perspective_rendered.mcap", 3), ("perspective-fields", "perspective_fields.mcap", 5)]
-    {
+    for (name, file, seed) in [
+        ("perspective-rendered", "perspective_rendered.mcap", 3),
+        ("perspective-rendered-division", "perspective_rendered_division.mcap", 4),
+        ("perspective-fields", "perspective_fields.mcap", 5),
+    ] {
         let p = root.join(file);
         let _ = std::fs::remove_file(&p);
         calib_synth::perspective_bag::write(name, &p, seed, None).unwrap().unwrap();
+    }
+}
+
+#[test]
+fn rendered_division_scenes_recover_focal_distortion_and_gravity() {
+    let dir = tempfile::tempdir().unwrap();
+    for (scenario, seed) in [("perspective-rendered-division", 4u64), ("perspective-rendered-division-strong", 5)] {
+        let bag = dir.path().join(format!("{scenario}.mcap"));
+        calib_synth::perspective_bag::write(scenario, &bag, seed, None).unwrap().unwrap();
+        let gt = ground_truth(&bag);
+        let out = dir.path().join(scenario);
+        let mut args = RENDERED_REMAPS.to_vec();
+        args.extend(["-p", "model:=division"]);
+        let (o, stderr) = run(&bag, &out, &args);
+        assert!(o.status.success(), "{scenario}: {stderr}");
+        let r: Value = serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
+        let f_true = gt["camera"]["focal_px"].as_f64().unwrap();
+        let k_true = gt["camera"]["distortion"].as_f64().unwrap();
+        let (f, k) = (r["model_params"][0].as_f64().unwrap(), r["model_params"][3].as_f64().unwrap());
+        let errs = gravity_errors_deg(&r, &gt);
+        eprintln!("{scenario}: f {f:.2} vs {f_true:.2}, lambda {k:.4} vs {k_true}, gravity errors {errs:?}");
+        // Measured (seeds 4 / 5): lambda -0.1: f within 0.3 %, lambda within 0.005, gravity
+        // < 0.25 deg; lambda -0.25: f within 0.3 %, gravity < 0.25 deg. The target at
+        // lambda -0.1 is 3 % focal; the same bound and 0.5 deg gravity hold at -0.25 here.
+        assert!((f / f_true - 1.0).abs() < 0.03, "{scenario}: focal {f} vs {f_true}\n{stderr}");
+        assert!((k - k_true).abs() < 0.03, "{scenario}: lambda {k} vs {k_true}");
+        assert!(errs.len() >= 8 && errs.iter().all(|&e| e < 0.5), "{scenario}: gravity errors {errs:?}");
+    }
+}
+
+#[test]
+fn a_camera_that_zooms_mid_run_is_detected_and_not_averaged() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("zoom.mcap");
+    calib_synth::perspective_bag::write("perspective-rendered-zoom", &bag, 6, None).unwrap().unwrap();
+    let gt = ground_truth(&bag);
+    let out = dir.path().join("out");
+    let (o, stderr) = run(&bag, &out, RENDERED_REMAPS);
+    let f0 = gt["camera"]["focal_px"].as_f64().unwrap();
+    let f1 = f0 * gt["camera"]["zoom_factor_after_half"].as_f64().unwrap();
+    // The gate refuses the first zoomed frames and resets after three: the result describes the
+    // zoomed camera (never a blend of the two focal lengths), or no result with the gate named.
+    if o.status.success() {
+        let r: Value = serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
+        let f = r["model_params"][0].as_f64().unwrap();
+        eprintln!("zoom: f {f:.1}, before {f0:.1}, after {f1:.1}\n{stderr}");
+        assert!((f / f1 - 1.0).abs() < 0.02, "focal {f} is not the zoomed camera's {f1} (before: {f0})\n{stderr}");
+        assert!(stderr.contains("intrinsics_gate"), "{stderr}");
+        let notes = r["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap().to_string()).collect::<Vec<_>>();
+        assert!(notes.iter().any(|n| n.contains("1 resets") || n.contains("2 resets")), "{notes:?}");
+    } else {
+        assert!(stderr.contains("NO RESULT") && stderr.contains("intrinsics_gate"), "{stderr}");
     }
 }

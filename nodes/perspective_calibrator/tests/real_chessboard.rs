@@ -4,7 +4,7 @@
 //! chessboard calibration of the same images (`scripts/perspective/chessboard_reference.py`,
 //! committed output `chessboard_reference.json`), and the estimate must be stable across random
 //! subsets of views. Fails (does not skip) when the data is missing.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers outside #[test] fns
+#![allow(clippy::unwrap_used, clippy::expect_used)] // helpers outside test fns
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -70,36 +70,77 @@ fn calibrate(dir: &Path, name: &str, files: &[PathBuf], model: &str) -> Option<(
     Some((f, k, r["views_used"].as_u64().unwrap() as usize, stderr))
 }
 
+/// Used views of a result: (stamp index, unit up in the optical frame).
+fn used_ups(dir: &Path, name: &str) -> Vec<(usize, [f64; 3])> {
+    let r: Value = serde_json::from_slice(&std::fs::read(dir.join(name).join("result.json")).unwrap()).unwrap();
+    r["views"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|v| v["used"].as_bool().unwrap())
+        .map(|v| {
+            let ns = v["stamp"]["sec"].as_i64().unwrap() * 1_000_000_000 + v["stamp"]["nanosec"].as_i64().unwrap();
+            let g = &v["gravity"];
+            let up = [-g["x"].as_f64().unwrap(), -g["y"].as_f64().unwrap(), -g["z"].as_f64().unwrap()];
+            (((ns - 1_000_000_000) / 500_000_000) as usize, up)
+        })
+        .collect()
+}
+
 #[test]
-fn chessboard_views_give_the_opencv_focal_length_or_an_honest_refusal() {
+fn chessboard_views_give_the_opencv_focal_length_and_consistent_subsets() {
     let reference: Value = serde_json::from_slice(&std::fs::read(REFERENCE).unwrap()).unwrap();
     let f_ref = reference["left"]["plumb_bob"]["fx"].as_f64().unwrap();
+    let k_ref = reference["left"]["k1_only_square"]["dist"][0].as_f64().unwrap();
+    let board_up = &reference["left"]["k1_only_square"]["board_up_in_camera"];
     let dir = tempfile::tempdir().unwrap();
     let left = views("left");
-    // Measured (this session): the first view bootstraps f = 712 px (OpenCV: 536 px, k1 = -0.26,
-    // principal point 23 px off centre); the chi-square gate then refuses 8 of 13 views and no
-    // second keyframe is found, so the node gives NO RESULT with that reason instead of a wrong
-    // camera. The test holds either outcome to account: a result must be within 10 % of
-    // OpenCV's focal length (about the effect of the unmodelled distortion and principal point),
-    // a refusal must name the gate.
-    match calibrate(dir.path(), "left_pinhole", &left, "pinhole") {
-        Some((f, _, used, text)) => {
-            eprintln!("left, pinhole: f {f:.1} px over {used} views (OpenCV {f_ref:.1})\n{text}");
-            assert!((f / f_ref - 1.0).abs() < 0.10, "pinhole focal {f} vs OpenCV {f_ref}");
+    // All 13 views, one-parameter Brown radial (the lens is barrel-distorted, OpenCV k1 = -0.26)
+    // and the principal point at the image centre (OpenCV puts it at (342.4, 235.5), 23 px off).
+    let (f, k, used, text) = calibrate(dir.path(), "left_all", &left, "simple_radial")
+        .unwrap_or_else(|| panic!("no calibration from the 13 chessboard views"));
+    eprintln!(
+        "left, simple_radial, 13 views: f {f:.1} px, k1 {k:.3} over {used} views (OpenCV {f_ref:.1}, {k_ref:.3})\n{text}"
+    );
+    // Measured: f 522.4 px (-2.6 %), k1 -0.262 over 6 keyframes. Bound: 5 % (the principal point
+    // assumption alone moves f by a few percent on these tilted-board views) and 0.05 on k1.
+    assert!((f / f_ref - 1.0).abs() < 0.05, "focal {f} vs OpenCV {f_ref}");
+    assert!((k - k_ref).abs() < 0.05, "k1 {k} vs OpenCV {k_ref}");
+    assert!(used >= 4, "only {used} views used");
+    // Per-view gravity relative to the board: the chosen vertical is one of the board's grid
+    // directions, so the estimated up lies along the board's y axis (angle ~0) or at ~90 deg
+    // from it (its x axis). Measured: see the eprintln; bound 6 deg (curved edges, centre pp).
+    let names: Vec<String> = left.iter().map(|p| p.file_name().unwrap().to_string_lossy().to_string()).collect();
+    for (i, up) in used_ups(dir.path(), "left_all") {
+        let b = &board_up[&names[i]];
+        let b = [b[0].as_f64().unwrap(), b[1].as_f64().unwrap(), b[2].as_f64().unwrap()];
+        let d = (up[0] * b[0] + up[1] * b[1] + up[2] * b[2]).abs().min(1.0).acos().to_degrees();
+        eprintln!("{}: up {up:.3?}, angle to the board's y axis {d:.2} deg", names[i]);
+        assert!(d < 6.0 || (d - 90.0).abs() < 6.0, "{}: up is {d:.1} deg from the board's y axis", names[i]);
+    }
+    // Spread of the shared estimate over random subsets of 8 views (seeded shuffles).
+    let mut fs = Vec::new();
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    for s in 0..4 {
+        let mut idx: Vec<usize> = (0..left.len()).collect();
+        for i in (1..idx.len()).rev() {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            idx.swap(i, (state >> 33) as usize % (i + 1));
         }
-        None => {
-            let o = Command::new(env!("CARGO_BIN_EXE_perspective_calibrator"))
-                .args(["--no-progress", "--bag"])
-                .arg(dir.path().join("left_pinhole.mcap"))
-                .arg("--output-dir")
-                .arg(dir.path().join("again"))
-                .args(["--ros-args", "-r", "image/compressed:=/camera/image_raw/compressed"])
-                .args(["-p", "min_frame_interval_s:=0.0"])
-                .output()
-                .unwrap();
-            let e = String::from_utf8_lossy(&o.stderr);
-            assert_eq!(o.status.code(), Some(1), "{e}");
-            assert!(e.contains("NO RESULT") && e.contains("intrinsics_gate"), "{e}");
+        let mut pick: Vec<usize> = idx[..8].to_vec();
+        pick.sort();
+        let files: Vec<PathBuf> = pick.iter().map(|&i| left[i].clone()).collect();
+        match calibrate(dir.path(), &format!("subset{s}"), &files, "simple_radial") {
+            Some((fs_, ks, u, _)) => {
+                eprintln!("subset {s} {pick:?}: f {fs_:.1} px, k1 {ks:.3} over {u} views");
+                fs.push(fs_);
+            }
+            None => eprintln!("subset {s} {pick:?}: no result"),
         }
     }
+    let (lo, hi) = fs.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    eprintln!("subsets: {} of 4 calibrated, f range {lo:.1}..{hi:.1} px", fs.len());
+    // Measured: see the eprintln. At least 3 of 4 subsets calibrate, all within 8 % of OpenCV.
+    assert!(fs.len() >= 3, "only {} of 4 subsets calibrated", fs.len());
+    assert!(fs.iter().all(|x| (x / f_ref - 1.0).abs() < 0.08), "subset focal lengths {fs:?} vs {f_ref}");
 }
