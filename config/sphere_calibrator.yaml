@@ -23,6 +23,7 @@ sphere_calibrator:
     lidar_inlier_m: 0.02
     max_lever_arm_m: 0.3
     still_px: 3.0
+    lidar_still_m: 0.02
     image_period_s: 0.2
     pair_tolerance_s: 0.15
     scene_gap_s: 2.0

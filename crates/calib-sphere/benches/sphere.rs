@@ -1,5 +1,6 @@
 //! Benchmarks: image detection at 1280x1024, LiDAR centre for a ~20k-point scan, final solve
-//! for 10 and 50 scenes.
+//! for 10 and 50 scenes, 400 accumulated sweeps, and the whole real-data calibration (SphereCalib
+//! example 3, C1). `cargo bench -p calib-sphere --bench sphere`.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test / bench code: panics are failures
 use calib_core::camera::Pinhole;
 use calib_sphere::{
@@ -51,6 +52,83 @@ fn lidar_centre(c: &mut Criterion) {
     eprintln!("lidar scan points: {n}");
     let cfg = LidarConfig::default();
     c.bench_function("lidar_centre_scan", |b| b.iter(|| detect_lidar_sphere(&sweeps, &cfg, &mut rng).is_ok()));
+    // A static scene accumulated over 400 sweeps (40 s at 10 Hz) of the same sector: per-ray
+    // medians first (ray ids), then the same pipeline.
+    let acc: Vec<Sweep> = (0..400)
+        .map(|k| {
+            let s = sensor.sweep(&world, k, Some((0.0, 60f64.to_radians())), &mut rng);
+            Sweep { points: s.points, ray_ids: Some(s.ray_ids) }
+        })
+        .collect();
+    let n: usize = acc.iter().map(|s| s.points.len()).sum();
+    eprintln!("accumulated points: {n}");
+    let mut g = c.benchmark_group("lidar_centre_accumulated");
+    g.sample_size(10);
+    g.bench_function("sweeps_400", |b| b.iter(|| detect_lidar_sphere(&acc, &cfg, &mut rng).is_ok()));
+    g.finish();
+}
+
+/// The whole real-data calibration: SphereCalib example 3, camera C1, 8 scenes (PNG decoding
+/// and file reading outside the timing): detection in both sensors, collection, solve with
+/// leave-one-out.
+fn real_data(c: &mut Criterion) {
+    use calib_sphere::{Calibrator, Config, Observation};
+    let dir =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/spherecalib/examples/example3");
+    if !dir.exists() {
+        eprintln!("real data missing at {}: skipping the real-data bench", dir.display());
+        return;
+    }
+    let mut scenes = Vec::new();
+    for s in 1..=8usize {
+        let cam_file = if [2, 3, 4, 6].contains(&s) { 2 } else { 1 };
+        let img = image::open(dir.join(format!("data2D/C{cam_file}_S{s}.png"))).unwrap().to_rgb8();
+        let (w, h) = img.dimensions();
+        let img = Image::new(w as usize, h as usize, PixelFormat::Rgb8, img.into_raw()).unwrap();
+        let text = std::fs::read_to_string(dir.join(format!("data3D/L1_S{s}.xyz"))).unwrap();
+        let points = text
+            .lines()
+            .filter_map(|l| {
+                let v: Vec<f64> = l.split_whitespace().filter_map(|t| t.parse().ok()).collect();
+                (v.len() >= 3).then(|| Vector3::new(v[0], v[1], v[2]))
+            })
+            .collect();
+        scenes.push((img, Sweep { points, ray_ids: None }));
+    }
+    let cam = Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap();
+    let cfg = Config {
+        radius_m: 0.3,
+        detector: DetectorConfig {
+            radius_m: 0.3,
+            min_depth_m: 4.0,
+            max_depth_m: 9.0,
+            max_rms_px: 1.5,
+            inlier_px: 2.0,
+            ..DetectorConfig::default()
+        },
+        max_lever_arm_m: 5.0,
+        lidar: LidarConfig { roi_min_x_m: None, roi_max_range_m: 15.0, inlier_m: 0.03, ..LidarConfig::default() },
+        min_scenes_ready: 6,
+        min_quadrants_ready: 1,
+        min_depth_span_m: 0.0,
+        ..Config::default()
+    };
+    let mut g = c.benchmark_group("real_spherecalib_c1");
+    g.sample_size(10);
+    g.bench_function("eight_scenes_and_solve", |b| {
+        b.iter(|| {
+            let mut cal = Calibrator::new(cfg.clone(), cam).unwrap();
+            for (k, (img, sw)) in scenes.iter().enumerate() {
+                let _ =
+                    cal.push(Observation::Scene { stamp_s: k as f64, image: img.clone(), sweeps: vec![sw.clone()] });
+            }
+            cal.solve().is_ok()
+        })
+    });
+    g.bench_function("one_image_detection", |b| {
+        b.iter(|| detect_sphere(&scenes[0].0, &cam, &cfg.detector, &mut ChaCha8Rng::seed_from_u64(1)).is_ok())
+    });
+    g.finish();
 }
 
 fn pairs(n: usize) -> Vec<CenterPair> {
@@ -86,5 +164,5 @@ fn final_solve(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, image_detection, lidar_centre, final_solve);
+criterion_group!(benches, image_detection, lidar_centre, final_solve, real_data);
 criterion_main!(benches);

@@ -17,7 +17,7 @@ fn main() {
     let (fx, fy, u0, v0) = if camname == "C1" {
         (4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836)
     } else {
-        (0.0, 0.0, 0.0, 0.0)
+        (4548.395994170, 4544.407819680, 704.2156663100, 610.2315252000)
     };
     let cam = Pinhole::new(fx * scale, fy * scale, u0 - 1.0, v0 - 1.0).unwrap();
     let cfg = DetectorConfig {
@@ -26,6 +26,12 @@ fn main() {
         max_depth_m: std::env::var("DMAX").ok().and_then(|s| s.parse().ok()).unwrap_or(4.5),
         max_rms_px: 1.5,
         inlier_px: 2.0,
+        max_seeds: std::env::var("SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(6),
+        expect_damage: std::env::var("DAMAGE").is_ok(),
+        search_window: std::env::var("WIN").ok().map(|w| {
+            let v: Vec<f64> = w.split(',').filter_map(|t| t.parse().ok()).collect();
+            (nalgebra::Vector2::new(v[0], v[1]), v[2])
+        }),
         ..DetectorConfig::default()
     };
     let lcfg = LidarConfig {
@@ -36,7 +42,11 @@ fn main() {
         ..LidarConfig::default()
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let only: Option<usize> = std::env::var("SCENE").ok().and_then(|s| s.parse().ok());
     for s in 1..=8 {
+        if only.is_some_and(|o| o != s) {
+            continue;
+        }
         let img = image::open(dir.join(format!("data2D/{camname}_S{s}.png"))).unwrap().to_rgb8();
         let (w, h) = img.dimensions();
         let img = Image::new(w as usize, h as usize, PixelFormat::Rgb8, img.into_raw()).unwrap();

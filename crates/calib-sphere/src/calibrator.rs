@@ -9,9 +9,9 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::detect::{DetectorConfig, ImageDetection, ImageRejection, detect_sphere};
 use crate::error::SphereError;
-use crate::extrinsic::{CenterPair, ExtrinsicConfig, LeaveOneOut, SceneResidual, solve_extrinsic};
+use crate::extrinsic::{CenterPair, ExtrinsicConfig, InitMethod, LeaveOneOut, SceneResidual, solve_extrinsic};
 use crate::image::Image;
-use crate::lidar::{LidarConfig, LidarDetection, LidarRejection, Sweep, detect_lidar_sphere};
+use crate::lidar::{LidarConfig, LidarDetection, LidarRejection, Sweep, detect_lidar_sphere, refit_center};
 use calib_core::lm::Termination;
 
 /// Settings of the calibrator. `radius_m` overrides the radius of the detector configs.
@@ -27,6 +27,9 @@ pub struct Config {
     pub extrinsic: ExtrinsicConfig,
     /// A scene is still while the image centre moves less than this from its first image, px.
     pub still_px: f64,
+    /// LiDAR stillness: the ball centres fitted on the first and on the second half of a
+    /// scene's sweeps may differ by at most this, m (scenes of 2 or more sweeps).
+    pub lidar_still_m: f64,
     /// Minimum sweeps accumulated before a streamed scene is closed.
     pub min_sweeps_per_scene: usize,
     /// A streamed scene is closed automatically after this many sweeps.
@@ -54,6 +57,7 @@ impl Default for Config {
             lidar: LidarConfig::default(),
             extrinsic: ExtrinsicConfig::default(),
             still_px: 3.0,
+            lidar_still_m: 0.02,
             min_sweeps_per_scene: 10,
             max_sweeps_per_scene: 400,
             min_scene_separation_m: 0.1,
@@ -130,6 +134,13 @@ pub enum RejectReason {
         /// Image centre motion, px.
         moved_px: f64,
     },
+    /// The ball moved in the LiDAR while sweeps were accumulated.
+    LidarNotStill {
+        /// Distance between the centres of the first and second half of the sweeps, m.
+        moved_m: f64,
+        /// Limit, m.
+        max_m: f64,
+    },
     /// Too few sweeps accumulated.
     TooFewSweeps {
         /// Got.
@@ -160,6 +171,7 @@ impl RejectReason {
             RejectReason::Image(r) => r.key(),
             RejectReason::Lidar(r) => r.key(),
             RejectReason::NotStill { .. } => "scene: ball moved",
+            RejectReason::LidarNotStill { .. } => "scene: ball moved in the LiDAR",
             RejectReason::TooFewSweeps { .. } => "scene: too few sweeps",
             RejectReason::Duplicate { .. } => "scene: same position as an accepted scene",
             RejectReason::DepthMismatch { .. } => "scene: image and LiDAR depths disagree",
@@ -173,6 +185,9 @@ impl fmt::Display for RejectReason {
             RejectReason::Image(r) => write!(f, "{r}"),
             RejectReason::Lidar(r) => write!(f, "{r}"),
             RejectReason::NotStill { moved_px } => write!(f, "{}: {moved_px:.1} px", self.key()),
+            RejectReason::LidarNotStill { moved_m, max_m } => {
+                write!(f, "{}: {moved_m:.3} m > {max_m} m between the two halves of the sweeps", self.key())
+            }
             RejectReason::TooFewSweeps { got, min } => write!(f, "{}: {got} < {min}", self.key()),
             RejectReason::Duplicate { of, distance_m } => {
                 write!(f, "{} {of} ({distance_m:.3} m)", self.key())
@@ -252,6 +267,8 @@ pub struct Report {
     pub leave_one_out: Option<LeaveOneOut>,
     /// Termination of the final LM.
     pub termination: Termination,
+    /// The initialiser whose pose started the LM (EPnP or Kabsch).
+    pub init_method: InitMethod,
     /// Mean free radius of the LiDAR spheres, m (a check of the configured radius).
     pub mean_free_radius_m: f64,
     /// Whether the ready gate passed when solving (if not, `missing` says why).
@@ -284,6 +301,13 @@ impl<C: CameraModel> Calibrator<C> {
         cfg.lidar.radius_m = cfg.radius_m;
         cfg.detector.validate()?;
         cfg.lidar.validate()?;
+        if !(cfg.lidar_still_m > 0.0) {
+            return Err(SphereError::InvalidConfig {
+                field: "lidar_still_m",
+                value: cfg.lidar_still_m,
+                why: "must be > 0",
+            });
+        }
         if !(cfg.still_px > 0.0) {
             return Err(SphereError::InvalidConfig { field: "still_px", value: cfg.still_px, why: "must be > 0" });
         }
@@ -393,6 +417,20 @@ impl<C: CameraModel> Calibrator<C> {
         }
         let lid = detect_lidar_sphere(&open.sweeps, &self.cfg.lidar, &mut self.rng)
             .map_err(|e| self.reject(stamp_s, RejectReason::Lidar(e)))?;
+        // Stillness in the LiDAR: the image decides when a scene starts and ends, but the ball
+        // may still swing or roll; compare the centres of the two halves of the sweeps.
+        if open.sweeps.len() >= 2 {
+            let half = open.sweeps.len() / 2;
+            let a = refit_center(&open.sweeps[..half], &lid.center_m, &self.cfg.lidar);
+            let b = refit_center(&open.sweeps[half..], &lid.center_m, &self.cfg.lidar);
+            if let (Some(a), Some(b)) = (a, b) {
+                let moved_m = (a - b).norm();
+                if moved_m > self.cfg.lidar_still_m {
+                    let max_m = self.cfg.lidar_still_m;
+                    return Err(self.reject(stamp_s, RejectReason::LidarNotStill { moved_m, max_m }));
+                }
+            }
+        }
         let image_m = open.image.center_cam_m.norm();
         let lidar_m = lid.center_m.norm();
         // Both depths are to the ball centre from sensors a few decimetres apart; 30 % covers
@@ -491,6 +529,7 @@ impl<C: CameraModel> Calibrator<C> {
             rejected_in_collection: self.rejected_total,
             leave_one_out: sol.leave_one_out,
             termination: sol.termination,
+            init_method: sol.init_method,
             mean_free_radius_m,
             ready: p.ready,
             missing: p.missing,

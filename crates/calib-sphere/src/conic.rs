@@ -620,8 +620,20 @@ pub fn ransac_sphere_contour<R: Rng + ?Sized>(
     }
     let sin_min = cfg.radius_m / cfg.max_depth_m;
     let sin_max = (cfg.radius_m / cfg.min_depth_m).min(1.0);
+    // |acos(r.c) - alpha| < thr  <=>  cos(alpha + thr) < r.c < cos(alpha - thr) (acos is
+    // monotonic on [-1, 1]); no acos per ray and draw.
+    let bounds = |alpha: f64| -> (f64, f64) {
+        let lo = (alpha + cfg.inlier_rad).min(std::f64::consts::PI).cos();
+        let hi = if alpha - cfg.inlier_rad <= 0.0 { f64::INFINITY } else { (alpha - cfg.inlier_rad).cos() };
+        (lo, hi)
+    };
+    let is_inlier = |r: &Vector3<f64>, c: &Vector3<f64>, (lo, hi): (f64, f64)| {
+        let d = r.dot(c).clamp(-1.0, 1.0);
+        d > lo && d < hi
+    };
     let count = |c: &Vector3<f64>, alpha: f64| -> usize {
-        rays.iter().filter(|r| (r.dot(c).clamp(-1.0, 1.0).acos() - alpha).abs() < cfg.inlier_rad).count()
+        let b = bounds(alpha);
+        rays.iter().filter(|r| is_inlier(r, c, b)).count()
     };
     let mut best: Option<(usize, Vector3<f64>, f64)> = None;
     for _ in 0..cfg.iterations {
@@ -646,8 +658,8 @@ pub fn ransac_sphere_contour<R: Rng + ?Sized>(
     let (_, mut c, mut alpha) = best?;
     // Polish: least squares of n_i . v = 1 over the inliers, twice.
     for _ in 0..2 {
-        let sel: Vec<&Vector3<f64>> =
-            rays.iter().filter(|r| (r.dot(&c).clamp(-1.0, 1.0).acos() - alpha).abs() < cfg.inlier_rad).collect();
+        let b = bounds(alpha);
+        let sel: Vec<&Vector3<f64>> = rays.iter().filter(|r| is_inlier(r, &c, b)).collect();
         if sel.len() < 3 {
             break;
         }
@@ -665,8 +677,8 @@ pub fn ransac_sphere_contour<R: Rng + ?Sized>(
         c = v / norm;
         alpha = (1.0 / norm).acos();
     }
-    let inliers: Vec<bool> =
-        rays.iter().map(|r| (r.dot(&c).clamp(-1.0, 1.0).acos() - alpha).abs() < cfg.inlier_rad).collect();
+    let b = bounds(alpha);
+    let inliers: Vec<bool> = rays.iter().map(|r| is_inlier(r, &c, b)).collect();
     let depth = cfg.radius_m / alpha.sin();
     Some(ContourRansac { center: c * depth, inliers })
 }

@@ -45,7 +45,8 @@ pub struct DetectorConfig {
     pub canny_high_percentile: f64,
     /// Canny low threshold as a fraction of the high one.
     pub canny_low_ratio: f64,
-    /// Circle seeds examined per image in the edge route.
+    /// Circle seeds examined per image in the edge route, per ranking: the strongest
+    /// accumulator maxima and the best circle scores (up to twice this many candidates).
     pub max_seeds: usize,
     /// Damaged / dirty targets expected: relaxes solidity, circularity, coverage and inner ratio.
     pub expect_damage: bool,
@@ -402,7 +403,10 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
     let mut acc = vec![0f32; aw * ah];
     let r_lo = (0.8 * rho.0).max(3.0);
     let r_hi = (1.2 * rho.1).max(r_lo + 1.0);
-    for e in &edges {
+    // Large textured images: every `stride`-th edge pixel votes (a ball's rim still casts
+    // hundreds of votes; the accumulator only has to rank seeds, which are re-scored below).
+    let stride = (edges.len() / 40_000).max(1);
+    for e in edges.iter().step_by(stride) {
         let g = ((e.gx * e.gx + e.gy * e.gy) as f64).sqrt();
         if g <= 0.0 {
             continue;
@@ -428,8 +432,12 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
     order.sort_unstable_by(|&a, &b| acc[b].total_cmp(&acc[a]));
     let best = order.first().map(|&i| acc[i]).unwrap_or(0.0);
     let mut taken = vec![false; acc.len()];
+    // Raw seeds: more accumulator maxima than will be evaluated; textured backgrounds (brick
+    // walls) pile up votes without forming a circle, so the seeds are re-ranked below by how
+    // much of a circle of one radius their edges form.
+    let raw_limit = (6 * cfg.max_seeds).max(24);
     for &i in &order {
-        if seeds.len() >= cfg.max_seeds || acc[i] < 0.25 * best {
+        if seeds.len() >= raw_limit || acc[i] < 0.1 * best {
             break;
         }
         if taken[i] {
@@ -449,16 +457,26 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
             seeds.push(c);
         }
     }
-    let mut out = Vec::new();
+    const ANGLE_BINS: usize = 72;
+    let mut scored: Vec<(f64, Candidate)> = Vec::new();
     for seed in seeds {
         // Radius: mode of the distances of radially oriented edge pixels, weighted by 1/r.
         let nb = (r_hi - r_lo).ceil() as usize + 2;
         let mut hist = vec![0f64; nb];
         let mut radial = Vec::new();
-        for e in &edges {
+        // Every edge pixel of the disc (any orientation), for the inner-ring texture test.
+        let mut disc: Vec<(Vector2<f64>, f64)> = Vec::new();
+        // Canny returns edges in raster order: only the rows within r_hi of the seed.
+        let lo = edges.partition_point(|e| (e.y as f64) < seed.y - r_hi);
+        let hi = edges.partition_point(|e| (e.y as f64) <= seed.y + r_hi);
+        for e in &edges[lo..hi] {
             let d = Vector2::new(e.x as f64 - seed.x, e.y as f64 - seed.y);
             let r = d.norm();
-            if r < r_lo || r > r_hi {
+            if r > r_hi || r < 0.3 * r_lo {
+                continue;
+            }
+            disc.push((Vector2::new(e.x as f64, e.y as f64), r));
+            if r < r_lo {
                 continue;
             }
             let g = ((e.gx * e.gx + e.gy * e.gy) as f64).sqrt();
@@ -467,7 +485,7 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
                 continue;
             }
             hist[(r - r_lo) as usize] += 1.0 / r;
-            radial.push((Vector2::new(e.x as f64, e.y as f64), r));
+            radial.push((Vector2::new(e.x as f64, e.y as f64), r, cosang > 0.0));
         }
         // 3-bin box smoothing before the mode.
         let mut bestb = 0;
@@ -480,9 +498,54 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
             }
         }
         let rs = r_lo + bestb as f64 + 0.5;
+        // Circle evidence: 5-degree sectors with an edge within a few px of the mode radius
+        // (the seed is on a 2 px grid, so the band is wider than the edge), all of one
+        // polarity (a ball is brighter or darker than its surround along most of its rim),
+        // minus the same occupancy on a ring inside the ball (smooth on a ball, as busy as
+        // the rim in background texture).
+        let band = (0.04 * rs).max(3.0);
+        let sector = |p: &Vector2<f64>| {
+            let a = (p.y - seed.y).atan2(p.x - seed.x) + std::f64::consts::PI;
+            ((a / std::f64::consts::TAU * ANGLE_BINS as f64) as usize).min(ANGLE_BINS - 1)
+        };
+        let mut occ_pos = [false; ANGLE_BINS];
+        let mut occ_neg = [false; ANGLE_BINS];
+        let mut occ_in = [false; ANGLE_BINS];
+        for (p, r, outward) in &radial {
+            if (r - rs).abs() <= band {
+                if *outward {
+                    occ_pos[sector(p)] = true;
+                } else {
+                    occ_neg[sector(p)] = true;
+                }
+            }
+        }
+        for (p, r) in &disc {
+            if (r - (rs - 3.0 * band)).abs() <= band {
+                occ_in[sector(p)] = true;
+            }
+        }
+        let count = |o: &[bool; ANGLE_BINS]| o.iter().filter(|&&b| b).count() as f64 / ANGLE_BINS as f64;
+        let score = count(&occ_pos).max(count(&occ_neg)) - count(&occ_in);
         let pts: Vec<Vector2<f64>> =
-            radial.into_iter().filter(|(_, r)| *r > 0.6 * rs && *r < 1.4 * rs).map(|(p, _)| p).collect();
-        out.push(Candidate { points: pts, mask: None, route: Route::Edges });
+            radial.into_iter().filter(|(_, r, _)| *r > 0.6 * rs && *r < 1.4 * rs).map(|(p, _, _)| p).collect();
+        scored.push((score, Candidate { points: pts, mask: None, route: Route::Edges }));
+    }
+    // Evaluate the `max_seeds` strongest accumulator maxima and the `max_seeds` best circle
+    // scores (the two rankings fail differently: votes favour busy texture, the ring score can
+    // favour arcs of shading inside a smooth ball).
+    let mut chosen: Vec<usize> = (0..scored.len().min(cfg.max_seeds)).collect();
+    let mut by_score: Vec<usize> = (0..scored.len()).collect();
+    by_score.sort_by(|&a, &b| scored[b].0.total_cmp(&scored[a].0));
+    for i in by_score.into_iter().filter(|i| *i >= cfg.max_seeds).take(cfg.max_seeds) {
+        chosen.push(i);
+    }
+    chosen.sort_unstable();
+    let mut out = Vec::with_capacity(chosen.len());
+    for (i, (_, c)) in scored.into_iter().enumerate() {
+        if chosen.binary_search(&i).is_ok() {
+            out.push(c);
+        }
     }
     out
 }

@@ -7,7 +7,9 @@
 //! `pi(x, y, z) = (x/z, y/z)`. Cauchy loss on each whitened component, LM on SE(3) with the
 //! right perturbation of calib-core (`T exp(xi)`, `xi = [rho; phi]`).
 //!
-//! Initialisation: Kabsch on `(X_k, C_k)` (3-D/3-D), inside RANSAC over triplets from 6 scenes.
+//! Initialisation: EPnP on the centre rays `(X_k, m_k)` and Kabsch on `(X_k, C_k)` (3-D/3-D),
+//! both inside RANSAC (5-scene EPnP and 3-scene Kabsch hypotheses) from 6 scenes on; the
+//! candidate with the most pixel inliers (then the smallest median error) starts the LM.
 use calib_core::camera::CameraModel;
 use calib_core::lm::{self, LeastSquaresProblem, LmConfig, Termination};
 use calib_core::robust::RobustLoss;
@@ -110,8 +112,10 @@ pub struct LeaveOneOut {
 pub struct ExtrinsicSolution {
     /// The estimate: `p_camera = camera_from_lidar * p_lidar`.
     pub camera_from_lidar: Isometry3<f64>,
-    /// Initial guess (Kabsch).
+    /// Initial guess.
     pub initial: Isometry3<f64>,
+    /// The initialiser that produced it.
+    pub init_method: InitMethod,
     /// Covariance of the right-perturbation tangent `[rho; phi]` (m, rad), scaled by the
     /// reduced chi-square when that exceeds 1.
     pub covariance: Matrix6<f64>,
@@ -156,6 +160,162 @@ pub fn kabsch(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Isometry3<f64>> 
     let rot = nalgebra::Rotation3::from_matrix_unchecked(r);
     let t = mb - rot * ma;
     Some(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot)))
+}
+
+/// EPnP (Lepetit, Moreno-Noguer, Fua 2009) on normalised image points: `camera_from_world`
+/// with `m_i ~ pi(T p_i)`. Four control points on the principal axes of the points; the
+/// solution in the null space of the 2n x 12 system with 1, 2 or 3 null vectors (linearised
+/// distance constraints), each refined by Gauss-Newton on the four betas; the candidate with the
+/// smallest reprojection error wins. Needs >= 4 points, not all on a line.
+pub fn epnp(world: &[Vector3<f64>], image: &[Vector2<f64>]) -> Option<Isometry3<f64>> {
+    let n = world.len();
+    if n < 4 || image.len() != n {
+        return None;
+    }
+    let c0 = world.iter().fold(Vector3::zeros(), |s, p| s + p) / n as f64;
+    let mut a = Matrix3::zeros();
+    for p in world {
+        let d = p - c0;
+        a += d * d.transpose() / n as f64;
+    }
+    let eig = SymmetricEigen::new(a);
+    let lmax = eig.eigenvalues.max();
+    if !(lmax > 0.0) {
+        return None;
+    }
+    let mut ctrl = [c0; 4];
+    for k in 0..3 {
+        // A (near-)planar set keeps a small third axis so the barycentric system stays
+        // invertible; its null-space dimension then grows, which N = 2, 3 absorb.
+        let l = eig.eigenvalues[k].max(1e-4 * lmax);
+        ctrl[k + 1] = c0 + eig.eigenvectors.column(k) * l.sqrt();
+    }
+    let cm = Matrix3::from_columns(&[ctrl[1] - c0, ctrl[2] - c0, ctrl[3] - c0]);
+    let cinv = cm.try_inverse()?;
+    let alphas: Vec<[f64; 4]> = world
+        .iter()
+        .map(|p| {
+            let b = cinv * (p - c0);
+            [1.0 - b.x - b.y - b.z, b.x, b.y, b.z]
+        })
+        .collect();
+    let mut m = DMatrix::<f64>::zeros(2 * n, 12);
+    for (i, (al, q)) in alphas.iter().zip(image).enumerate() {
+        for j in 0..4 {
+            m[(2 * i, 3 * j)] = al[j];
+            m[(2 * i, 3 * j + 2)] = -al[j] * q.x;
+            m[(2 * i + 1, 3 * j + 1)] = al[j];
+            m[(2 * i + 1, 3 * j + 2)] = -al[j] * q.y;
+        }
+    }
+    let mtm = m.transpose() * &m;
+    let e = SymmetricEigen::new(mtm);
+    let mut order: Vec<usize> = (0..12).collect();
+    order.sort_by(|&i, &j| e.eigenvalues[i].total_cmp(&e.eigenvalues[j]));
+    let v: Vec<DVector<f64>> = order[..4].iter().map(|&i| e.eigenvectors.column(i).into_owned()).collect();
+    let pairs: [(usize, usize); 6] = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
+    let d2: Vec<f64> = pairs.iter().map(|&(i, j)| (ctrl[i] - ctrl[j]).norm_squared()).collect();
+    // dv[k][p]: difference of null vector k between the two control points of pair p.
+    let dv: Vec<Vec<Vector3<f64>>> = v
+        .iter()
+        .map(|vk| {
+            pairs
+                .iter()
+                .map(|&(i, j)| {
+                    Vector3::new(vk[3 * i] - vk[3 * j], vk[3 * i + 1] - vk[3 * j + 1], vk[3 * i + 2] - vk[3 * j + 2])
+                })
+                .collect()
+        })
+        .collect();
+    let mut candidates: Vec<[f64; 4]> = Vec::new();
+    // N = 1.
+    {
+        let num: f64 = (0..6).map(|p| dv[0][p].norm() * d2[p].sqrt()).sum();
+        let den: f64 = (0..6).map(|p| dv[0][p].norm_squared()).sum();
+        if den > 0.0 {
+            candidates.push([num / den, 0.0, 0.0, 0.0]);
+        }
+    }
+    // N = 2: unknowns b11, b12, b22.
+    {
+        let mut l = DMatrix::<f64>::zeros(6, 3);
+        for p in 0..6 {
+            l[(p, 0)] = dv[0][p].dot(&dv[0][p]);
+            l[(p, 1)] = 2.0 * dv[0][p].dot(&dv[1][p]);
+            l[(p, 2)] = dv[1][p].dot(&dv[1][p]);
+        }
+        if let Ok(b) = l.svd(true, true).solve(&DVector::from_column_slice(&d2), 1e-12)
+            && b[0].abs() > 1e-18
+        {
+            let b1 = b[0].abs().sqrt();
+            candidates.push([b1, b[1] / b1 * b[0].signum(), 0.0, 0.0]);
+        }
+    }
+    // N = 3: unknowns b11, b12, b13, b22, b23, b33.
+    {
+        let mut l = DMatrix::<f64>::zeros(6, 6);
+        for p in 0..6 {
+            let (x, y, z) = (&dv[0][p], &dv[1][p], &dv[2][p]);
+            l[(p, 0)] = x.dot(x);
+            l[(p, 1)] = 2.0 * x.dot(y);
+            l[(p, 2)] = 2.0 * x.dot(z);
+            l[(p, 3)] = y.dot(y);
+            l[(p, 4)] = 2.0 * y.dot(z);
+            l[(p, 5)] = z.dot(z);
+        }
+        if let Ok(b) = l.svd(true, true).solve(&DVector::from_column_slice(&d2), 1e-12)
+            && b[0].abs() > 1e-18
+        {
+            let b1 = b[0].abs().sqrt();
+            let s = b[0].signum();
+            candidates.push([b1, b[1] / b1 * s, b[2] / b1 * s, 0.0]);
+        }
+    }
+    let mut best: Option<(f64, Isometry3<f64>)> = None;
+    for mut beta in candidates {
+        // Gauss-Newton on the four betas: |sum_k beta_k dv_k|^2 = d^2 for the six pairs.
+        for _ in 0..8 {
+            let mut jt_j = nalgebra::Matrix4::<f64>::zeros();
+            let mut jt_r = nalgebra::Vector4::<f64>::zeros();
+            for p in 0..6 {
+                let w: Vector3<f64> = (0..4).map(|k| dv[k][p] * beta[k]).sum();
+                let r = w.norm_squared() - d2[p];
+                let g = nalgebra::Vector4::from_iterator((0..4).map(|k| 2.0 * w.dot(&dv[k][p])));
+                jt_j += g * g.transpose();
+                jt_r += g * r;
+            }
+            let Some(step) = (jt_j + nalgebra::Matrix4::identity() * 1e-12).lu().solve(&jt_r) else {
+                break;
+            };
+            for k in 0..4 {
+                beta[k] -= step[k];
+            }
+        }
+        let x: DVector<f64> = (0..4).map(|k| &v[k] * beta[k]).fold(DVector::zeros(12), |a, b| a + b);
+        let cc: Vec<Vector3<f64>> = (0..4).map(|j| Vector3::new(x[3 * j], x[3 * j + 1], x[3 * j + 2])).collect();
+        let mut cam: Vec<Vector3<f64>> =
+            alphas.iter().map(|al| (0..4).map(|j| cc[j] * al[j]).sum::<Vector3<f64>>()).collect();
+        if cam.iter().map(|p| p.z).sum::<f64>() < 0.0 {
+            for p in cam.iter_mut() {
+                *p = -*p;
+            }
+        }
+        let Some(t) = kabsch(world, &cam) else {
+            continue;
+        };
+        let err: f64 = world
+            .iter()
+            .zip(image)
+            .map(|(p, q)| {
+                let c = (t * nalgebra::Point3::from(*p)).coords;
+                if c.z > 1e-9 { (project_n(&c) - q).norm_squared() } else { f64::INFINITY }
+            })
+            .sum();
+        if err.is_finite() && best.as_ref().is_none_or(|(be, _)| err < *be) {
+            best = Some((err, t));
+        }
+    }
+    best.map(|(_, t)| t)
 }
 
 fn project_n(q: &Vector3<f64>) -> Vector2<f64> {
@@ -272,46 +432,105 @@ pub fn check_geometry(pairs: &[&CenterPair], cfg: &ExtrinsicConfig) -> Result<()
     Ok(())
 }
 
+/// Pixel errors of the scenes under `t` (infinite where the centre is behind the camera).
+fn pixel_errors(camera: &dyn CameraModel, t: &Isometry3<f64>, pairs: &[&CenterPair]) -> Vec<f64> {
+    pairs.iter().map(|p| pixel_residual(camera, t, p).map_or(f64::INFINITY, |e| e.norm())).collect()
+}
+
+/// Inlier count and median pixel error of an initial guess.
+type InitScore = (usize, f64);
+
+/// Ranks an initial guess: more inliers first, then the smaller median pixel error.
+fn init_score(camera: &dyn CameraModel, t: &Isometry3<f64>, pairs: &[&CenterPair], thr: f64) -> (usize, f64) {
+    let e = pixel_errors(camera, t, pairs);
+    let inl = e.iter().filter(|&&x| x < thr).count();
+    (inl, calib_core::stats::median(&e).unwrap_or(f64::INFINITY))
+}
+
+fn better(a: (usize, f64), b: (usize, f64)) -> bool {
+    a.0 > b.0 || (a.0 == b.0 && a.1 < b.1)
+}
+
+/// Which initialiser produced the starting pose.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InitMethod {
+    /// EPnP on the centre rays (inside RANSAC from 6 scenes on).
+    Epnp,
+    /// Kabsch on the 3-D/3-D pairs (camera centres from the apparent size).
+    Kabsch,
+}
+
 fn initialise<R: Rng + ?Sized>(
     pairs: &[&CenterPair],
     camera: &dyn CameraModel,
     cfg: &ExtrinsicConfig,
     rng: &mut R,
-) -> Option<Isometry3<f64>> {
+) -> Option<(Isometry3<f64>, InitMethod)> {
     let a: Vec<Vector3<f64>> = pairs.iter().map(|p| p.lidar_m).collect();
     let b: Vec<Vector3<f64>> = pairs.iter().map(|p| p.camera_m).collect();
-    let all = kabsch(&a, &b)?;
-    if pairs.len() < 6 {
-        return Some(all);
+    let m: Vec<Vector2<f64>> = pairs.iter().map(|p| p.image_normalised).collect();
+    let n = pairs.len();
+    let thr = cfg.ransac_inlier_px;
+    let mut cands: Vec<(Isometry3<f64>, InitMethod)> = Vec::new();
+    if let Some(t) = kabsch(&a, &b) {
+        cands.push((t, InitMethod::Kabsch));
     }
-    let count = |t: &Isometry3<f64>| -> Vec<usize> {
-        (0..pairs.len())
-            .filter(|&i| pixel_residual(camera, t, pairs[i]).is_some_and(|e| e.norm() < cfg.ransac_inlier_px))
-            .collect()
-    };
-    let mut best_inl = count(&all);
-    for _ in 0..cfg.ransac_iterations {
-        let i = rng.random_range(0..pairs.len());
-        let j = rng.random_range(0..pairs.len());
-        let k = rng.random_range(0..pairs.len());
-        if i == j || j == k || i == k {
-            continue;
+    if let Some(t) = epnp(&a, &m) {
+        cands.push((t, InitMethod::Epnp));
+    }
+    if n >= 6 {
+        // RANSAC: 3-scene Kabsch and 5-scene EPnP hypotheses, scored by the inlier count of
+        // the pixel residual; the best consensus set is re-solved by its own method.
+        let mut best: Option<(InitScore, Vec<usize>, InitMethod)> = None;
+        let mut idx: Vec<usize> = (0..n).collect();
+        for it in 0..cfg.ransac_iterations {
+            let method = if it % 2 == 0 { InitMethod::Epnp } else { InitMethod::Kabsch };
+            let k = if method == InitMethod::Epnp { 5 } else { 3 };
+            for i in 0..k {
+                let j = rng.random_range(i..n);
+                idx.swap(i, j);
+            }
+            let s = &idx[..k];
+            let t = match method {
+                InitMethod::Epnp => {
+                    let w: Vec<Vector3<f64>> = s.iter().map(|&i| a[i]).collect();
+                    let q: Vec<Vector2<f64>> = s.iter().map(|&i| m[i]).collect();
+                    epnp(&w, &q)
+                }
+                InitMethod::Kabsch => {
+                    let w: Vec<Vector3<f64>> = s.iter().map(|&i| a[i]).collect();
+                    let c: Vec<Vector3<f64>> = s.iter().map(|&i| b[i]).collect();
+                    kabsch(&w, &c)
+                }
+            };
+            let Some(t) = t else { continue };
+            let e = pixel_errors(camera, &t, pairs);
+            let inl: Vec<usize> = (0..n).filter(|&i| e[i] < thr).collect();
+            let score = (inl.len(), calib_core::stats::median(&e).unwrap_or(f64::INFINITY));
+            if best.as_ref().is_none_or(|(bs, _, _)| better(score, *bs)) {
+                best = Some((score, inl, method));
+            }
         }
-        let Some(t) = kabsch(&[a[i], a[j], a[k]], &[b[i], b[j], b[k]]) else {
-            continue;
-        };
-        let inl = count(&t);
-        if inl.len() > best_inl.len() {
-            best_inl = inl;
+        if let Some((_, inl, method)) = best {
+            let w: Vec<Vector3<f64>> = inl.iter().map(|&i| a[i]).collect();
+            let t = match method {
+                InitMethod::Epnp if inl.len() >= 4 => epnp(&w, &inl.iter().map(|&i| m[i]).collect::<Vec<_>>()),
+                _ if inl.len() >= 3 => kabsch(&w, &inl.iter().map(|&i| b[i]).collect::<Vec<_>>()),
+                _ => None,
+            };
+            if let Some(t) = t {
+                cands.push((t, method));
+            }
         }
     }
-    if best_inl.len() >= 3 {
-        let aa: Vec<Vector3<f64>> = best_inl.iter().map(|&i| a[i]).collect();
-        let bb: Vec<Vector3<f64>> = best_inl.iter().map(|&i| b[i]).collect();
-        kabsch(&aa, &bb)
-    } else {
-        Some(all)
+    let mut best: Option<(InitScore, (Isometry3<f64>, InitMethod))> = None;
+    for c in cands {
+        let sc = init_score(camera, &c.0, pairs, thr);
+        if best.as_ref().is_none_or(|(bs, _)| better(sc, *bs)) {
+            best = Some((sc, c));
+        }
     }
+    best.map(|(_, c)| c)
 }
 
 /// Solves `camera_from_lidar` from centre pairs. Refuses (Err) with fewer than
@@ -325,7 +544,7 @@ pub fn solve_extrinsic<R: Rng + ?Sized>(
 ) -> Result<ExtrinsicSolution, SphereError> {
     let all: Vec<&CenterPair> = pairs.iter().collect();
     check_geometry(&all, cfg)?;
-    let init = initialise(&all, camera, cfg, rng)
+    let (init, init_method) = initialise(&all, camera, cfg, rng)
         .ok_or(SphereError::NotEnoughScenes { min: cfg.min_scenes, got: pairs.len() })?;
     let mut used: Vec<usize> = (0..pairs.len()).collect();
     let mut reasons: Vec<Option<String>> = vec![None; pairs.len()];
@@ -408,6 +627,7 @@ pub fn solve_extrinsic<R: Rng + ?Sized>(
     Ok(ExtrinsicSolution {
         camera_from_lidar: t,
         initial: init,
+        init_method,
         covariance,
         std_translation_m: Vector3::new(d[0], d[1], d[2]).map(|v| v.max(0.0).sqrt()),
         std_rotation_rad: Vector3::new(d[3], d[4], d[5]).map(|v| v.max(0.0).sqrt()),
@@ -479,6 +699,35 @@ mod tests {
         assert!(sol.scenes[3].rejected.is_some());
         assert!(sol.reprojection_rms_px < 1.0);
         assert!(sol.leave_one_out.is_some());
+    }
+
+    #[test]
+    fn epnp_exact_and_noisy() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let t = truth();
+        for &(n, planar) in &[(4usize, false), (6, false), (10, false), (8, true)] {
+            let p = pairs(n, &mut rng, 0.0, 0.0);
+            let mut w: Vec<Vector3<f64>> = p.iter().map(|q| q.lidar_m).collect();
+            if planar {
+                // All centres at one LiDAR height (a ball on a stool, a level LiDAR).
+                for x in w.iter_mut() {
+                    x.z = 0.1;
+                }
+            }
+            let m: Vec<Vector2<f64>> = w.iter().map(|x| project_n(&(t * nalgebra::Point3::from(*x)).coords)).collect();
+            let e = epnp(&w, &m).unwrap();
+            let dr = so3::angle_between(&e.rotation.to_rotation_matrix(), &t.rotation.to_rotation_matrix());
+            let dt = (e.translation.vector - t.translation.vector).norm();
+            // Exact correspondences: EPnP + Gauss-Newton is exact up to round-off.
+            assert!(dr < 1e-6 && dt < 1e-6, "n {n} planar {planar}: {dr} rad {dt} m");
+        }
+        // 0.5 px noise at f = 900 on 10 scenes: the linear start is within a degree.
+        let p = pairs(10, &mut rng, 0.5, 0.0);
+        let w: Vec<Vector3<f64>> = p.iter().map(|q| q.lidar_m).collect();
+        let m: Vec<Vector2<f64>> = p.iter().map(|q| q.image_normalised).collect();
+        let e = epnp(&w, &m).unwrap();
+        let dr = so3::angle_between(&e.rotation.to_rotation_matrix(), &t.rotation.to_rotation_matrix());
+        assert!(dr.to_degrees() < 1.0, "{}", dr.to_degrees());
     }
 
     #[test]

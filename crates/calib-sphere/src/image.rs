@@ -122,25 +122,27 @@ impl GreyImage {
         let s: f32 = kernel.iter().sum();
         kernel.iter_mut().for_each(|k| *k /= s);
         let (w, h) = (self.width, self.height);
+        let r = radius as usize;
+        // Separable passes over edge-replicated (clamped) padded lines.
         let mut tmp = vec![0f32; w * h];
+        let mut line = vec![0f32; w.max(h) + 2 * r];
         for y in 0..h {
-            for x in 0..w {
-                let mut acc = 0f32;
-                for (k, kv) in kernel.iter().enumerate() {
-                    acc += kv * self.at(x as isize + k as isize - radius, y as isize);
-                }
-                tmp[y * w + x] = acc;
+            let row = &self.data[y * w..(y + 1) * w];
+            for i in 0..w + 2 * r {
+                line[i] = row[i.saturating_sub(r).min(w - 1)];
+            }
+            let dst = &mut tmp[y * w..(y + 1) * w];
+            for (x, d) in dst.iter_mut().enumerate() {
+                *d = kernel.iter().zip(&line[x..x + 2 * r + 1]).map(|(k, v)| k * v).sum();
             }
         }
-        let tmp = GreyImage { width: w, height: h, data: tmp };
         let mut out = vec![0f32; w * h];
-        for y in 0..h {
-            for x in 0..w {
-                let mut acc = 0f32;
-                for (k, kv) in kernel.iter().enumerate() {
-                    acc += kv * tmp.at(x as isize, y as isize + k as isize - radius);
-                }
-                out[y * w + x] = acc;
+        for x in 0..w {
+            for i in 0..h + 2 * r {
+                line[i] = tmp[i.saturating_sub(r).min(h - 1) * w + x];
+            }
+            for y in 0..h {
+                out[y * w + x] = kernel.iter().zip(&line[y..y + 2 * r + 1]).map(|(k, v)| k * v).sum();
             }
         }
         GreyImage { width: w, height: h, data: out }
@@ -151,12 +153,19 @@ impl GreyImage {
         let (w, h) = (self.width, self.height);
         let mut gx = vec![0f32; w * h];
         let mut gy = vec![0f32; w * h];
-        for y in 0..h as isize {
-            for x in 0..w as isize {
-                let p = |dx: isize, dy: isize| self.at(x + dx, y + dy);
-                let sx = (p(1, -1) + 2.0 * p(1, 0) + p(1, 1)) - (p(-1, -1) + 2.0 * p(-1, 0) + p(-1, 1));
-                let sy = (p(-1, 1) + 2.0 * p(0, 1) + p(1, 1)) - (p(-1, -1) + 2.0 * p(0, -1) + p(1, -1));
-                let i = y as usize * w + x as usize;
+        if w == 0 || h == 0 {
+            return (gx, gy);
+        }
+        let d = &self.data;
+        for y in 0..h {
+            // Rows above / below, clamped at the border.
+            let (ym, yp) = (y.saturating_sub(1), (y + 1).min(h - 1));
+            let (rm, r0, rp) = (&d[ym * w..(ym + 1) * w], &d[y * w..(y + 1) * w], &d[yp * w..(yp + 1) * w]);
+            for x in 0..w {
+                let (xm, xp) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                let sx = (rm[xp] + 2.0 * r0[xp] + rp[xp]) - (rm[xm] + 2.0 * r0[xm] + rp[xm]);
+                let sy = (rp[xm] + 2.0 * rp[x] + rp[xp]) - (rm[xm] + 2.0 * rm[x] + rm[xp]);
+                let i = y * w + x;
                 gx[i] = sx / 8.0;
                 gy[i] = sy / 8.0;
             }

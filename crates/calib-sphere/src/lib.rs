@@ -50,10 +50,11 @@ pub use calibrator::{
 pub use detect::{DetectorConfig, ImageDetection, ImageRejection, Route, detect_sphere, detect_sphere_candidates};
 pub use error::SphereError;
 pub use extrinsic::{
-    CenterPair, ExtrinsicConfig, ExtrinsicSolution, LeaveOneOut, SceneResidual, check_geometry, kabsch, solve_extrinsic,
+    CenterPair, ExtrinsicConfig, ExtrinsicSolution, InitMethod, LeaveOneOut, SceneResidual, check_geometry, epnp,
+    kabsch, solve_extrinsic,
 };
 pub use image::{Image, PixelFormat};
 pub use lidar::{
     LidarConfig, LidarDetection, LidarRejection, Sweep, algebraic_sphere, detect_lidar_sphere, per_ray_medians,
-    sphere_from_three_points,
+    refit_center, sphere_from_three_points,
 };

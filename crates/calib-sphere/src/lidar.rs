@@ -4,8 +4,9 @@
 //! (spec A.4, "recommended robust alternative").
 //!
 //! Frame: the LiDAR frame of the cloud (REP-103, x forward). Units: m.
-use std::collections::HashMap;
+use std::collections::HashMap as StdHashMap;
 use std::fmt;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use calib_core::lm::{self, LeastSquaresProblem, LmConfig};
 use calib_core::robust::RobustLoss;
@@ -14,6 +15,33 @@ use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Vector3, Vector4};
 use rand::Rng;
 
 use crate::error::SphereError;
+
+/// A multiply-rotate hasher for the integer keys of the voxel / ray grids (SipHash, the
+/// default, was a quarter of the LiDAR detection time). Not DoS-resistant; keys are ours.
+#[derive(Default, Clone, Copy)]
+struct IntHasher(u64);
+
+impl Hasher for IntHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.write_u64(*b as u64);
+        }
+    }
+    fn write_u64(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    fn write_i64(&mut self, v: i64) {
+        self.write_u64(v as u64);
+    }
+    fn write_usize(&mut self, v: usize) {
+        self.write_u64(v as u64);
+    }
+}
+
+type HashMap<K, V> = StdHashMap<K, V, BuildHasherDefault<IntHasher>>;
 
 /// One LiDAR sweep. `ray_ids` (one per point), when given, identify the firing direction
 /// (beam x column for a spinning sensor, pixel index for a solid-state one); they let a
@@ -209,7 +237,7 @@ pub fn per_ray_medians(sweeps: &[Sweep], cfg: &LidarConfig) -> (Vec<Vector3<f64>
         return (raw, false);
     }
     let all_ids = sweeps.iter().all(|s| s.ray_ids.as_ref().is_some_and(|r| r.len() == s.points.len()));
-    let mut groups: HashMap<u64, (Vector3<f64>, Vec<f64>)> = HashMap::new();
+    let mut groups: HashMap<u64, (Vector3<f64>, Vec<f64>)> = HashMap::default();
     if all_ids {
         for s in sweeps {
             if let Some(ids) = &s.ray_ids {
@@ -279,7 +307,7 @@ struct Grid {
 
 impl Grid {
     fn new(points: &[Vector3<f64>], cell: f64) -> Self {
-        let mut map: HashMap<Key, Vec<usize>> = HashMap::new();
+        let mut map: HashMap<Key, Vec<usize>> = HashMap::default();
         for (i, p) in points.iter().enumerate() {
             map.entry(key_of(p, cell)).or_default().push(i);
         }
@@ -306,7 +334,7 @@ impl Grid {
 
 /// Voxel grid: centroids, and for each voxel the indices of its points.
 fn voxelise(points: &[Vector3<f64>], voxel: f64) -> (Vec<Vector3<f64>>, Vec<Vec<usize>>) {
-    let mut map: HashMap<Key, usize> = HashMap::new();
+    let mut map: HashMap<Key, usize> = HashMap::default();
     let mut cents: Vec<Vector3<f64>> = Vec::new();
     let mut members: Vec<Vec<usize>> = Vec::new();
     for (i, p) in points.iter().enumerate() {
@@ -420,7 +448,7 @@ fn clusters(points: &[Vector3<f64>], tol: f64) -> Vec<Vec<usize>> {
             }
         }
     }
-    let mut groups: HashMap<usize, Vec<usize>> = HashMap::new();
+    let mut groups: HashMap<usize, Vec<usize>> = HashMap::default();
     for i in 0..n {
         let r = find(&mut parent, i);
         groups.entry(r).or_default().push(i);
@@ -574,6 +602,23 @@ fn refine_known_radius(pts: &[Vector3<f64>], init: Vector3<f64>, cfg: &LidarConf
         sel = next;
     }
     Some((c, cov, rms, sel))
+}
+
+/// Known-radius centre of the raw points of `sweeps` near a detected sphere `center` (within
+/// the RANSAC inlier distance of its surface), refined from `center`. Used to compare parts
+/// of an accumulation (is the ball still?); `None` with too few points.
+pub fn refit_center(sweeps: &[Sweep], center: &Vector3<f64>, cfg: &LidarConfig) -> Option<Vector3<f64>> {
+    let r = cfg.radius_m;
+    let near: Vec<Vector3<f64>> = sweeps
+        .iter()
+        .flat_map(|s| s.points.iter())
+        .filter(|p| p.iter().all(|v| v.is_finite()) && ((*p - center).norm() - r).abs() < 2.0 * cfg.inlier_m)
+        .copied()
+        .collect();
+    if near.len() < cfg.min_inliers {
+        return None;
+    }
+    refine_known_radius(&near, *center, cfg).map(|(c, ..)| c)
 }
 
 /// A sphere candidate wins over the others when it has this many times their inliers.

@@ -167,3 +167,35 @@ fn bad_scenes_are_rejected_and_counted() {
     // Solving with one scene is refused with a reason.
     assert!(matches!(cal.solve(), Err(calib_sphere::SphereError::NotEnoughScenes { min: 4, got: 1 })));
 }
+
+/// The ball must be still in the LiDAR too: a scene whose image stays put while the ball
+/// moves 5 cm between the first and second half of the sweeps is rejected with the motion;
+/// the same scene without the motion, and a one-scan scene, are accepted.
+#[test]
+fn lidar_motion_within_a_scene_is_rejected() {
+    use calib_sphere::RejectReason;
+    let mut rng = ChaCha8Rng::seed_from_u64(51);
+    let truth = default_camera_from_lidar();
+    let cam = camera();
+    let sensor = spinning32(LidarErrorModel::zero_mean(0.01), 8);
+    let mut cal = Calibrator::new(Config { min_sweeps_per_scene: 1, ..config() }, camera()).unwrap();
+    let c = nalgebra::Vector3::new(0.1, 0.05, 2.0);
+    let cl = lidar_center(&truth, &c);
+    let (img, _) = render(&cam, &[ball(c)], &ImageRenderConfig::default(), &mut rng);
+    let moved = cl + nalgebra::Vector3::new(0.0, 0.05, 0.0);
+    let mut sw = lidar_sweeps(&sensor, &LidarWorld::ball(cl, RADIUS, Some(1.5)), &cl, 6, &mut rng);
+    sw.extend(lidar_sweeps(&sensor, &LidarWorld::ball(moved, RADIUS, Some(1.5)), &moved, 6, &mut rng));
+    let r = cal.push(Observation::Scene { stamp_s: 0.0, image: img.clone(), sweeps: sw }).unwrap_err();
+    // Halves 5 cm apart (1 cm noise, ~100 returns per half: centres good to ~1 mm) > 2 cm.
+    assert!(
+        matches!(r.reason, RejectReason::LidarNotStill { moved_m, .. } if (0.03..0.07).contains(&moved_m)),
+        "{r:?}"
+    );
+    let still = lidar_sweeps(&sensor, &LidarWorld::ball(cl, RADIUS, Some(1.5)), &cl, 12, &mut rng);
+    let r = cal.push(Observation::Scene { stamp_s: 1.0, image: img.clone(), sweeps: still.clone() });
+    assert!(matches!(r, Ok(Accepted::Scene { .. })), "{r:?}");
+    // One scan per pose (datasets like SphereCalib): no stillness test possible, accepted.
+    let mut cal1 = Calibrator::new(Config { min_sweeps_per_scene: 1, ..config() }, camera()).unwrap();
+    let r = cal1.push(Observation::Scene { stamp_s: 2.0, image: img, sweeps: vec![still[0].clone()] });
+    assert!(matches!(r, Ok(Accepted::Scene { .. })), "{r:?}");
+}

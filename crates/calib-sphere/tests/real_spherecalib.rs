@@ -10,7 +10,7 @@ use std::path::Path;
 
 use calib_core::camera::Pinhole;
 use calib_sphere::{
-    Calibrator, Config, DetectorConfig, ExtrinsicConfig, Image, LidarConfig, Observation, PixelFormat, Sweep,
+    Calibrator, Config, DetectorConfig, ExtrinsicConfig, Image, LidarConfig, Observation, PixelFormat, Report, Sweep,
 };
 use nalgebra::Vector3;
 
@@ -37,23 +37,43 @@ fn load_xyz(path: &Path) -> Sweep {
     Sweep { points, ray_ids: None }
 }
 
-#[test]
-fn spherecalib_example3_camera_c1() {
-    let dir = data_dir();
-    // Intrinsics of C1 typed from input3C1.mat (fu, fv, u0, v0; MATLAB 1-based, so the
-    // 0-based principal point is u0 - 1, v0 - 1). No distortion is given.
-    let cam = Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap();
-    let radius = 0.3;
-    let cfg = Config {
-        radius_m: radius,
+/// Scenes whose `C1_S<k>.png` and `C2_S<k>.png` are swapped upstream: in those four the
+/// "C1" file shows the background (door, wall corner, plant) exactly where the other four
+/// "C2" files show it, and vice versa, while the LiDAR background is identical in all eight
+/// scans (the rig did not move). With the files as named, EPnP + LM on the eight centre pairs
+/// leaves 18 px (C1) / 21 px (C2) RMS with residuals of opposite sign in the two cameras;
+/// with the four swapped back both cameras fit to ~5 px, with the same residual pattern (the
+/// LiDAR centre errors, common to both). Camera "C1" is the one of C1_S1 (the upstream
+/// result figure overlays C1_S1 with C1's calibration).
+pub const SWAPPED_SCENES: [usize; 4] = [2, 3, 4, 6];
+
+/// The image of camera `cam` (1 or 2) in scene `s`, with the swap undone.
+fn image_file(cam: usize, s: usize) -> String {
+    let file_cam = if SWAPPED_SCENES.contains(&s) { 3 - cam } else { cam };
+    format!("data2D/C{file_cam}_S{s}.png")
+}
+
+/// Intrinsics typed from input3C1.mat / input3C2.mat (fu, fv, u0, v0; MATLAB 1-based, so the
+/// 0-based principal point is u0 - 1, v0 - 1). No distortion is given.
+fn camera(cam: usize) -> Pinhole {
+    if cam == 1 {
+        Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap()
+    } else {
+        Pinhole::new(4548.395994170, 4544.407819680, 703.2156663100, 609.2315252000).unwrap()
+    }
+}
+
+fn config() -> Config {
+    Config {
+        radius_m: 0.3,
         // The camera sees the ball 5-7 m away (apparent radius 200-265 px at f = 4531 px) while
-        // the LiDAR ranges are 1.8-3.2 m: the camera stands ~3.5 m behind the LiDAR.
+        // the LiDAR ranges are 1.8-3.2 m: the cameras stand ~4.4 m behind the LiDAR.
         detector: DetectorConfig {
             min_depth_m: 4.0,
             max_depth_m: 9.0,
             max_rms_px: 1.5,
             inlier_px: 2.0,
-            max_seeds: 6,
+            max_seeds: 4,
             ..DetectorConfig::default()
         },
         max_lever_arm_m: 5.0,
@@ -69,14 +89,19 @@ fn spherecalib_example3_camera_c1() {
         min_quadrants_ready: 1,
         min_depth_span_m: 0.0,
         ..Config::default()
-    };
-    let mut cal = Calibrator::new(cfg, cam).unwrap();
+    }
+}
+
+fn calibrate(cam: usize) -> (Report, usize) {
+    let dir = data_dir();
+    assert!(dir.exists(), "real data missing at {}", dir.display());
+    let mut cal = Calibrator::new(config(), camera(cam)).unwrap();
     for s in 1..=8 {
-        let img = load_png(&dir.join(format!("data2D/C1_S{s}.png")));
+        let img = load_png(&dir.join(image_file(cam, s)));
         let sweep = load_xyz(&dir.join(format!("data3D/L1_S{s}.xyz")));
         let r = cal.push(Observation::Scene { stamp_s: s as f64, image: img, sweeps: vec![sweep] });
-        eprintln!("scene {s}: {r:?}");
-        if let Some(sc) = cal.scenes().last() {
+        eprintln!("C{cam} scene {s}: {r:?}");
+        if let (Ok(_), Some(sc)) = (&r, cal.scenes().last()) {
             eprintln!(
                 "  image centre {:.1?} px depth {:.2} m rms {:.2} px cov {:.2}; lidar centre {:.3?} free r {:.3} m rms {:.1} mm",
                 sc.image.center_px,
@@ -90,16 +115,12 @@ fn spherecalib_example3_camera_c1() {
         }
     }
     let p = cal.progress();
-    eprintln!("progress: {p:?}");
-    // Every scene gets a decision: accepted or rejected with a counted reason.
     let rejected: usize = p.rejections.values().sum();
+    // Every scene gets a decision: accepted or rejected with a counted reason.
     assert_eq!(p.scenes_accepted + rejected, 8, "{p:?}");
-    // The grey ball on a brick wall: the edge route finds it in at least 5 of the 8 images
-    // (S3, S5, S6: contour partly lost against the door / stool).
-    assert!(p.scenes_accepted >= 5, "{p:?}");
     let rep = cal.solve().unwrap();
     eprintln!(
-        "camera_from_lidar t = {:.4?} m, q = {:.5?}; reprojection RMS {:.2} px; std t {:.4?} m, std rot {:.4?} deg; LOO {:?}; mean free radius {:.3} m; used {} rejected {}",
+        "C{cam}: camera_from_lidar t = {:.4?} m, q = {:.5?}; reprojection RMS {:.2} px; std t {:.4?} m, std rot {:.4?} deg; LOO {:?}; mean free radius {:.3} m; used {} rejected {}; init {:?}; residuals {:?}",
         rep.camera_from_lidar.translation.vector,
         rep.camera_from_lidar.rotation.coords,
         rep.reprojection_rms_px,
@@ -109,12 +130,53 @@ fn spherecalib_example3_camera_c1() {
         rep.mean_free_radius_m,
         rep.used,
         rep.rejected_by_solver,
+        rep.init_method,
+        rep.scenes.iter().map(|s| (s.residual_px.x * 10.0).round() / 10.0).collect::<Vec<_>>(),
     );
-    // The ball is "around 0.3 m": the free-radius fits must agree within 3 cm.
-    assert!((rep.mean_free_radius_m - radius).abs() < 0.03);
-    // Known gap: the node measured a 26 px RMS on 5 scenes (ball radius ~200 px): the image
-    // and LiDAR centres are not yet consistent on this data. A regression guard only.
-    assert!(rep.reprojection_rms_px < 40.0, "{}", rep.reprojection_rms_px);
+    (rep, p.scenes_accepted)
+}
+
+/// Both cameras against the LiDAR, and the C1-C2 relative pose from the two results.
+/// Figures measured 2026-12-14 (see the tolerances): all 8 scenes accepted per camera.
+#[test]
+fn spherecalib_example3_both_cameras() {
+    let (r1, n1) = calibrate(1);
+    let (r2, n2) = calibrate(2);
+    for (rep, n) in [(&r1, n1), (&r2, n2)] {
+        // The ball is found in all eight images of each camera (edge route, seeds ranked by
+        // circle evidence against the brick wall).
+        assert_eq!(n, 8);
+        // "Around 0.3 m": free-radius fits of ~200-650 points with ~9 mm RMS each.
+        assert!((rep.mean_free_radius_m - 0.3).abs() < 0.015, "{}", rep.mean_free_radius_m);
+        // Measured 3.1 px (C1) / 2.8 px (C2) on a 200-265 px ball radius over the 7 scenes
+        // kept (scene 6, the farthest scan with ~100 sphere points, is removed at ~+10 px in
+        // v in both cameras); 1 px is ~1.3 mm at 6 m, so ~4 mm of LiDAR centre error (a
+        // 16-beam-like scan, 2 deg rings, 9 mm range RMS). Guard at 6 px.
+        assert!(rep.used >= 7, "{}", rep.used);
+        assert!(rep.reprojection_rms_px < 6.0, "{}", rep.reprojection_rms_px);
+        let loo = rep.leave_one_out.as_ref().unwrap();
+        // Measured max 0.63 / 0.56 deg and 0.044 / 0.055 m (the reported std is 0.47 deg
+        // and 0.046 m on the worst axis: the pose is weakly fixed by 7 centre rays 5-7 m
+        // away in a 16 deg field of view).
+        assert!(loo.max_rotation_rad.to_degrees() < 1.5, "{loo:?}");
+        assert!(loo.max_translation_m < 0.15, "{loo:?}");
+    }
+    // C2 from C1: T_c2_l * T_c1_l^-1.
+    let c2_from_c1 = r2.camera_from_lidar * r1.camera_from_lidar.inverse();
+    let baseline = c2_from_c1.translation.vector.norm();
+    let angle = c2_from_c1.rotation.angle().to_degrees();
+    eprintln!(
+        "C2 from C1: t = {:.4?} m (baseline {baseline:.3} m), rotation {angle:.2} deg",
+        c2_from_c1.translation.vector
+    );
+    // Measured 0.35 m, mostly along the camera x axis, and a 4.5 deg vergence. The issue
+    // quotes "about 0.19 m"; the disparities of the ball between the two cameras (-6 px at
+    // 6.7 m to +66 px at 5.2 m) give f * b = 1.6e3 px m, i.e. b = 0.35 m, independently of the
+    // LiDAR. Tolerance: the two LiDAR-based poses each carry ~0.1 m along the viewing
+    // direction, mostly common to both (same LiDAR centres).
+    assert!((0.25..0.45).contains(&baseline), "{baseline}");
+    assert!(c2_from_c1.translation.vector.x.abs() > 0.8 * baseline, "{:?}", c2_from_c1.translation.vector);
+    assert!(angle < 10.0, "{angle}");
 }
 
 /// LiDAR side alone on the real scans: prints the centre and free radius per scan.

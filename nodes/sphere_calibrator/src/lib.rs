@@ -10,8 +10,11 @@
 //! stamped within `pair_tolerance_s` of its images are accumulated. The scene is closed when
 //! the ball moves, disappears, `max_sweeps_per_scene` sweeps are collected, or before a solve;
 //! it is accepted only when the image detection and the LiDAR detection (on the accumulated
-//! sweeps, per-ray medians) both pass and their depths agree. Datasets with one image and one
-//! scan per pose work with `max_sweeps_per_scene: 1`.
+//! sweeps, per-ray medians) both pass, the ball was also still in the LiDAR (centres of the
+//! first and second half of the sweeps within `lidar_still_m`) and their depths agree.
+//! Datasets with one image and one scan per pose work with `max_sweeps_per_scene: 1`.
+//! Images that arrive before the first camera_info are kept (up to 8) and searched once the
+//! intrinsics are known; beyond that each is a counted `camera_info_missing` rejection.
 //!
 //! Outputs: `~/result` (arbicalib_msgs/ExtrinsicCalibration, latched), `/tf_static` (camera
 //! frame <- LiDAR frame), `~/overlay` (latched: the last accepted scene with the LiDAR points
@@ -38,6 +41,9 @@ use node_kit::{
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+
+/// Images kept while waiting for the first camera_info.
+const EARLY_IMAGES: usize = 8;
 
 /// Node name and parameters.
 pub fn spec() -> NodeSpec {
@@ -76,7 +82,7 @@ pub fn spec() -> NodeSpec {
                 .unit("px")
                 .range(0.2, 10.0)
                 .describe("contour inlier threshold"),
-            ParamSpec::int("max_seeds", 4).unit("1").range(1.0, 64.0).describe("circle seeds examined per image"),
+            ParamSpec::int("max_seeds", 4).unit("1").range(1.0, 64.0).describe("edge route: circle seeds per ranking (votes, circle score); up to 2x this many candidates per image"),
             ParamSpec::string("lidar_kind", "spinning").choices(&["spinning", "solid_state", "rosette"]).describe(
                 "scan pattern: repeating rays (spinning, solid_state: per-ray medians) or non-repetitive (rosette)",
             ),
@@ -102,6 +108,10 @@ pub fn spec() -> NodeSpec {
                 .unit("px")
                 .range(0.1, 100.0)
                 .describe("the ball is still while its image centre moves less than this"),
+            ParamSpec::double("lidar_still_m", 0.02)
+                .unit("m")
+                .range(0.001, 10.0)
+                .describe("the ball is still in the LiDAR while the centres of the first and second half of a scene's sweeps differ by less than this"),
             ParamSpec::double("image_period_s", 0.2)
                 .unit("s")
                 .range(0.0, 60.0)
@@ -177,6 +187,8 @@ pub struct SphereNode {
     rng: ChaCha8Rng,
     building: Option<Building>,
     pending: VecDeque<(f64, Sweep)>,
+    /// Images that came before the first camera_info (stamp, frame, pixels).
+    early_images: VecDeque<(f64, String, Pixels)>,
     last_searched: Option<f64>,
     kept: Vec<Kept>,
     rejected: BTreeMap<String, u32>,
@@ -239,6 +251,7 @@ impl SphereNode {
             lidar,
             extrinsic: ExtrinsicConfig { outlier_min_px: p.f64("outlier_min_px"), ..ExtrinsicConfig::default() },
             still_px: p.f64("still_px"),
+            lidar_still_m: p.f64("lidar_still_m"),
             min_sweeps_per_scene: min_sweeps,
             max_sweeps_per_scene: max_sweeps,
             min_scene_separation_m: p.f64("min_scene_separation_m"),
@@ -265,6 +278,7 @@ impl SphereNode {
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xba11),
             building: None,
             pending: VecDeque::new(),
+            early_images: VecDeque::new(),
             last_searched: None,
             kept: Vec::new(),
             rejected: BTreeMap::new(),
@@ -292,6 +306,12 @@ impl SphereNode {
                 self.camera_frame = m.header.frame_id.clone();
                 let cal = SphereCal::new(self.cfg.clone(), cam).map_err(|e| self.reject("config", e.to_string()))?;
                 self.cal = Some(cal);
+                // Images that arrived before the intrinsics are searched now, in order (their
+                // rejections are counted inside on_image).
+                let early: Vec<(f64, String, Pixels)> = self.early_images.drain(..).collect();
+                for (t, frame, px) in early {
+                    let _ = self.on_image(t, &frame, px);
+                }
                 Ok(())
             }
         }
@@ -299,7 +319,19 @@ impl SphereNode {
 
     fn on_image(&mut self, t: f64, frame: &str, pixels: Pixels) -> Result<(), Rejection> {
         let Some(cam) = self.camera else {
-            return Err(self.reject("camera_info_missing", "no valid camera_info received yet"));
+            // Kept until the first camera_info (bags often record the image first); the
+            // oldest is dropped, and counted, beyond EARLY_IMAGES.
+            self.early_images.push_back((t, frame.to_string(), pixels));
+            if self.early_images.len() > EARLY_IMAGES {
+                self.early_images.pop_front();
+                return Err(self.reject(
+                    "camera_info_missing",
+                    format!(
+                        "no valid camera_info received yet; more than {EARLY_IMAGES} images waiting, oldest dropped"
+                    ),
+                ));
+            }
+            return Ok(());
         };
         if frame != self.camera_frame && !frame.is_empty() && !self.camera_frame.is_empty() {
             return Err(self.reject(
@@ -554,7 +586,13 @@ impl Calibrator for SphereNode {
     fn progress(&self) -> CalibrationProgress {
         let mut reasons = self.rejected.clone();
         let (ready, status, names, fracs, accepted) = match &self.cal {
-            None => (false, "waiting for camera_info".to_string(), vec![], vec![], 0),
+            None => (
+                false,
+                format!("waiting for camera_info ({} images waiting)", self.early_images.len()),
+                vec![],
+                vec![],
+                0,
+            ),
             Some(cal) => {
                 let p = cal.progress_with_pending(self.pending_scene());
                 for (k, v) in &p.rejections {
@@ -606,6 +644,14 @@ impl Calibrator for SphereNode {
         if self.pending_scene() > 0 {
             self.close_building();
         }
+        if self.cal.is_none() {
+            let n = self.early_images.len();
+            if n > 0 {
+                *self.rejected.entry("camera_info_missing".to_string()).or_default() += n as u32;
+                self.early_images.clear();
+            }
+            anyhow::bail!("no camera_info received: {n} images could not be searched for the ball");
+        }
         let cal = self.cal.as_ref().ok_or_else(|| anyhow::anyhow!("no camera_info received"))?;
         let camera = *cal.camera();
         let rep = cal.solve().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -639,6 +685,7 @@ impl Calibrator for SphereNode {
                 rep.std_rotation_rad.z.to_degrees()
             ),
             format!("reduced chi-square {:.3}", rep.chi2_reduced),
+            format!("initial pose from {:?} (RANSAC over EPnP and Kabsch hypotheses)", rep.init_method),
         ];
         if let Some(l) = &rep.leave_one_out {
             notes.push(format!(

@@ -129,47 +129,19 @@ fn too_few_scenes_is_refused_with_reason() {
     assert!(stderr.contains("of 8 scenes accepted"), "{stderr}");
 }
 
-fn spherecalib_dir() -> PathBuf {
-    repo().join("../shared/data/spherecalib")
-}
-
-/// Real data: SphereCalib example 3, camera C1 (shipped MCAP). No ground truth: checks are the
-/// data README's (free radius ~0.3 m, projected centres on the ball = small reprojection
-/// error, leave-one-out stability).
+/// camera_info never arrives: images wait (up to 8), then each further one is a counted
+/// `camera_info_missing` rejection; no transform is produced and the exit code says so.
 #[test]
-fn real_spherecalib_c1() {
-    let bag = spherecalib_dir().join("mcap_example3_C1");
-    assert!(bag.exists(), "real data missing at {}", bag.display());
+fn camera_info_missing_is_counted_and_refused() {
     let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("in.mcap");
+    calib_synth::sphere_bag::write("sphere-basic", &bag, 6, None).unwrap().unwrap();
     let out = dir.path().join("out");
-    let o = run(
-        &bag,
-        &out,
-        "sphere_calibrator_spherecalib.yaml",
-        &[
-            "-r",
-            "image/compressed:=/c1/image/compressed",
-            "-r",
-            "camera_info:=/c1/camera_info",
-            "-r",
-            "points:=/lidar/points",
-        ],
-    );
+    let o = run(&bag, &out, "sphere_calibrator.yaml", &["-r", "camera_info:=/no_camera_info"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{stderr}");
-    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
-    let scenes: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("scenes.json")).unwrap()).unwrap();
-    eprintln!(
-        "{stderr}\n{}\n{}",
-        serde_json::to_string_pretty(&json).unwrap(),
-        serde_json::to_string_pretty(&scenes).unwrap()
-    );
-    let used = json["observations_used"].as_u64().unwrap();
-    assert!(used >= 5, "only {used} scenes used");
-    let r = scenes["mean_free_radius_m"].as_f64().unwrap();
-    assert!((r - 0.3).abs() < 0.03, "free radius {r}");
-    // Known gap (report): 5 scenes give a 26 px RMS on a ~200 px ball radius (measured
-    // 2026-12-14); a regression guard, not a quality claim.
-    let rms = json["residual_rms"].as_f64().unwrap();
-    assert!(rms < 40.0, "reprojection RMS {rms} px");
+    assert!(!o.status.success(), "{stderr}");
+    assert!(!out.join("result.json").exists());
+    // 10 scenes + 3 no-ball images + 1 bayer image: at least 13 decodable images, 8 kept.
+    assert!(stderr.contains("camera_info_missing"), "{stderr}");
+    assert!(stderr.contains("waiting for camera_info"), "{stderr}");
 }
