@@ -43,7 +43,10 @@ fn bench(c: &mut Criterion) {
         let mut g = c.benchmark_group(format!("lm_iteration_{}", model.name()));
         for n in [1usize, 16, 64] {
             let cal = calibrator(kind, model, n);
-            g.bench_with_input(BenchmarkId::from_parameter(n), &cal, |b, cal| b.iter(|| cal.lm_iteration()));
+            g.bench_with_input(BenchmarkId::from_parameter(n), &cal, |b, cal| {
+                let start = cal.lm_start().unwrap_or_else(|e| panic!("{e}"));
+                b.iter(|| cal.lm_iteration_from(&start))
+            });
         }
         g.finish();
         let mut g = c.benchmark_group(format!("full_solve_{}", model.name()));

@@ -1,7 +1,9 @@
 //! CPU-time (not wall-time) measurement of one LM iteration, for loaded machines where
 //! criterion's wall-clock figures are inflated by other processes.
 //!
-//! `cargo run --release -p calib-perspective --example timing -- [views] [iterations] [division]`
+//! `cargo run --release -p calib-perspective --example timing -- [views] [iterations] [pinhole|division] [solves]`
+//!
+//! Single core: prefix `taskset -c 0` (the solver's thread count follows the affinity mask).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
 use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
 use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
@@ -22,6 +24,7 @@ fn main() {
     let n: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(16);
     let iters: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(20);
     let division = a.next().as_deref() == Some("division");
+    let solves: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(1);
     let (kind, model) = if division {
         (FieldCameraKind::Division, FieldModel::Division)
     } else {
@@ -51,10 +54,14 @@ fn main() {
         })
         .unwrap();
     }
+    let start = cal.lm_start().unwrap();
     let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
     let mut acc = 0.0;
+    let mut best = f64::INFINITY;
     for _ in 0..iters {
-        acc += cal.lm_iteration().unwrap();
+        let t = std::time::Instant::now();
+        acc += cal.lm_iteration_from(&start).unwrap();
+        best = best.min(t.elapsed().as_secs_f64());
     }
     let (cpu, wall) = (cpu_seconds() - c0, t0.elapsed().as_secs_f64());
     let px = (n * 160 * 120) as f64;
@@ -65,12 +72,21 @@ fn main() {
         wall / iters as f64 * 1e3,
         cpu / iters as f64 / px * 1e9
     );
+    // The fastest iteration is the least disturbed by other processes on a loaded machine.
+    println!("  fastest iteration {:.2} ms wall, {:.1} ns per pixel", best * 1e3, best / px * 1e9);
+    let solves = solves.max(1);
     let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
-    let r = cal.solve().unwrap();
+    let mut best = f64::INFINITY;
+    let mut iterations = 0;
+    for _ in 0..solves {
+        let t = std::time::Instant::now();
+        iterations = cal.solve().unwrap().iterations;
+        best = best.min(t.elapsed().as_secs_f64());
+    }
     println!(
-        "full solve: {:.1} ms CPU ({:.1} ms wall), {} iterations",
-        (cpu_seconds() - c0) * 1e3,
-        t0.elapsed().as_secs_f64() * 1e3,
-        r.iterations
+        "full solve: {:.1} ms CPU ({:.1} ms wall), fastest {:.1} ms wall, {iterations} iterations",
+        (cpu_seconds() - c0) * 1e3 / solves as f64,
+        t0.elapsed().as_secs_f64() * 1e3 / solves as f64,
+        best * 1e3,
     );
 }

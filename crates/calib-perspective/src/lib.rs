@@ -487,16 +487,28 @@ impl Calibrator {
         }
     }
 
-    /// One LM iteration from the trivial start (linearisation of every view, damped Schur
-    /// step, cost of the candidate); returns the candidate's cost. For benchmarks.
-    pub fn lm_iteration(&self) -> Result<f64, Error> {
+    /// The trivial start of the solver, prepared once for [`Calibrator::lm_iteration_from`]
+    /// (benchmarks time iterations without the start-up heuristics).
+    pub fn lm_start(&self) -> Result<LmStart, Error> {
         let (w, h) = self.image.ok_or(Error::NoViews)?;
         let st = settings(&self.cfg, h);
         let cfg = Config { init: Init::Trivial, ..self.cfg.clone() };
         let (_, s0) = init_candidates(&cfg, &st, &self.views, w, h).into_iter().next().ok_or(Error::NoViews)?;
-        let (_, lins) = st.build(&self.views, &s0, false);
-        let (dg, dc) = st.step(&lins, &s0, st.lambda0, false).ok_or(Error::NoViews)?;
-        Ok(st.cost(&self.views, &st.apply(&s0, &dg, dc)))
+        Ok(LmStart { settings: st, state: s0 })
+    }
+
+    /// One LM iteration from `start` (linearisation of every view, damped Schur step, cost of
+    /// the candidate); returns the candidate's cost. For benchmarks.
+    pub fn lm_iteration_from(&self, start: &LmStart) -> Result<f64, Error> {
+        let (st, s0) = (&start.settings, &start.state);
+        let (_, lins) = st.build(&self.views, s0, false);
+        let (dg, dc) = st.step(&lins, s0, st.lambda0, false).ok_or(Error::NoViews)?;
+        Ok(st.cost(&self.views, &st.apply(s0, &dg, dc)))
+    }
+
+    /// [`Calibrator::lm_start`] then one [`Calibrator::lm_iteration_from`].
+    pub fn lm_iteration(&self) -> Result<f64, Error> {
+        self.lm_iteration_from(&self.lm_start()?)
     }
 
     /// Solve. `Err` only without views.
@@ -504,6 +516,13 @@ impl Calibrator {
         let (w, h) = self.image.ok_or(Error::NoViews)?;
         solve_views(&self.cfg, &self.views, w, h, None, None, self.cfg.max_iterations)
     }
+}
+
+/// A prepared solver start (see [`Calibrator::lm_start`]).
+#[derive(Debug, Clone)]
+pub struct LmStart {
+    settings: solver::Settings,
+    state: solver::State,
 }
 
 /// Gaussian prior on (ℓ = log f, k): mean and information.

@@ -8,6 +8,8 @@ use crate::fields::View;
 use crate::model::{FieldModel, UpFrame, eval_pixel};
 use crate::sphere::{sphere_plus, tangent_basis};
 
+mod pinhole_kernel;
+
 /// Solver settings derived from the public config.
 #[derive(Debug, Clone)]
 pub(crate) struct Settings {
@@ -114,11 +116,207 @@ impl Settings {
 
     /// Linearise (or, with `jac = false`, only cost) one view.
     pub fn lin_view(&self, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool, meat: bool) -> ViewLin {
+        if !meat {
+            // Hot path of every LM iteration: specialised on model, loss and Jacobian mode.
+            let huber = matches!(self.loss, RobustLoss::Huber { .. } | RobustLoss::Trivial);
+            let cauchy = matches!(self.loss, RobustLoss::Cauchy { .. });
+            return match (self.model, huber, jac) {
+                (FieldModel::Pinhole, true, true) => self.lin_pinhole::<true, false>(v, u, l),
+                (FieldModel::Pinhole, true, false) => self.lin_pinhole::<false, false>(v, u, l),
+                (FieldModel::Pinhole, false, true) if cauchy => self.lin_pinhole::<true, true>(v, u, l),
+                (FieldModel::Pinhole, false, false) if cauchy => self.lin_pinhole::<false, true>(v, u, l),
+                (FieldModel::Pinhole, false, true) => self.lin_fast::<3, 0, false, true>(v, u, l, k),
+                (FieldModel::Pinhole, false, false) => self.lin_fast::<3, 0, false, false>(v, u, l, k),
+                (FieldModel::SimpleRadial, true, true) => self.lin_fast::<4, 1, true, true>(v, u, l, k),
+                (FieldModel::SimpleRadial, true, false) => self.lin_fast::<4, 1, true, false>(v, u, l, k),
+                (FieldModel::SimpleRadial, false, true) => self.lin_fast::<4, 1, false, true>(v, u, l, k),
+                (FieldModel::SimpleRadial, false, false) => self.lin_fast::<4, 1, false, false>(v, u, l, k),
+                (FieldModel::Division, true, true) => self.lin_fast::<4, 2, true, true>(v, u, l, k),
+                (FieldModel::Division, true, false) => self.lin_fast::<4, 2, true, false>(v, u, l, k),
+                (FieldModel::Division, false, true) => self.lin_fast::<4, 2, false, true>(v, u, l, k),
+                (FieldModel::Division, false, false) => self.lin_fast::<4, 2, false, false>(v, u, l, k),
+                (FieldModel::Ucm, true, true) => self.lin_fast::<4, 3, true, true>(v, u, l, k),
+                (FieldModel::Ucm, true, false) => self.lin_fast::<4, 3, true, false>(v, u, l, k),
+                (FieldModel::Ucm, false, true) => self.lin_fast::<4, 3, false, true>(v, u, l, k),
+                (FieldModel::Ucm, false, false) => self.lin_fast::<4, 3, false, false>(v, u, l, k),
+            };
+        }
         match self.model {
             FieldModel::Pinhole => self.lin_view_n::<3, 0>(v, u, l, k, jac, meat),
             FieldModel::SimpleRadial => self.lin_view_n::<4, 1>(v, u, l, k, jac, meat),
             FieldModel::Division => self.lin_view_n::<4, 2>(v, u, l, k, jac, meat),
             FieldModel::Ucm => self.lin_view_n::<4, 3>(v, u, l, k, jac, meat),
+        }
+    }
+
+    /// Pinhole with the Huber, trivial or (`CAUCHY`) Cauchy loss: the structure-of-arrays
+    /// kernel.
+    fn lin_pinhole<const JAC: bool, const CAUCHY: bool>(&self, v: &View, u: &Vector3<f64>, l: f64) -> ViewLin {
+        let b = tangent_basis(u);
+        let fr = UpFrame::new(*u, &b);
+        let hk = match self.loss {
+            RobustLoss::Huber { k } => k,
+            _ => f64::INFINITY,
+        };
+        let pass = pinhole_kernel::PinholePass {
+            inv_f: (-l).exp(),
+            iu2: 1.0 / (self.sigma_up * self.sigma_up),
+            il2: 1.0 / (self.sigma_lat * self.sigma_lat),
+            hk,
+            hk2: hk * hk,
+            cauchy_c: match self.loss {
+                RobustLoss::Cauchy { c } => c,
+                _ => 1.0,
+            },
+            out_up: 2.0 * self.loss.rho(2.0 / self.sigma_up),
+            out_lat: 2.0 * self.loss.rho(2.0 / self.sigma_lat),
+            use_up: self.use_up,
+            use_lat: self.use_lat,
+        };
+        let s = pass.run::<JAC, CAUCHY>(&v.px, &fr);
+        let mut out = ViewLin { cost: s.cost, h: s.h, g: s.g, used: s.used, ..ViewLin::default() };
+        self.add_up_prior::<3>(v, u, &b, JAC, false, &mut out);
+        out
+    }
+
+    /// The per-pixel kernel without the sandwich matrices: `HUBER` selects the inlined Huber
+    /// (or trivial) loss evaluated on squared residuals (no square root for inliers), `JAC`
+    /// the Jacobian accumulation. Same sums in the same order as [`Self::lin_view_n`]; the
+    /// only difference is rounding in ρ (`q` instead of `(√q)²`), about 1e-16 relative.
+    fn lin_fast<const N: usize, const M: u8, const HUBER: bool, const JAC: bool>(
+        &self,
+        v: &View,
+        u: &Vector3<f64>,
+        l: f64,
+        k: f64,
+    ) -> ViewLin {
+        let b = tangent_basis(u);
+        let fr = UpFrame::new(*u, &b);
+        let inv_f = (-l).exp();
+        let (iu2, il2) = (1.0 / (self.sigma_up * self.sigma_up), 1.0 / (self.sigma_lat * self.sigma_lat));
+        let loss = self.loss;
+        let hk = match loss {
+            RobustLoss::Huber { k } => k,
+            _ => f64::INFINITY,
+        };
+        let hk2 = hk * hk;
+        // 2ρ and ψ = ρ'/r of a scaled residual whose square is `q` (`a`: its modulus, for
+        // the generic loss).
+        let rho_psi = |q: f64, a: f64| -> (f64, f64) {
+            if HUBER {
+                if q <= hk2 {
+                    (q, 1.0)
+                } else {
+                    let a = q.sqrt();
+                    (2.0 * hk * (a - 0.5 * hk), if a.is_finite() { hk / a } else { 0.0 })
+                }
+            } else {
+                (2.0 * loss.rho(a), loss.weight(a))
+            }
+        };
+        let out_up = 2.0 * loss.rho(2.0 / self.sigma_up);
+        let out_lat = 2.0 * loss.rho(2.0 / self.sigma_lat);
+        let (use_up, use_lat) = (self.use_up, self.use_lat);
+        let inv_sl = 1.0 / self.sigma_lat;
+        let mut cost = 0.0f64;
+        let mut used = 0usize;
+        let mut h = [[0.0f64; 4]; 4];
+        let mut g = [0.0f64; 4];
+        for p in &v.px {
+            let x = p.dx as f64 * inv_f;
+            let y = p.dy as f64 * inv_f;
+            let Some(e) = eval_pixel(model_of::<M>(), x, y, k, &fr, JAC) else {
+                if use_up {
+                    cost += p.c_up as f64 * out_up;
+                }
+                if use_lat {
+                    cost += p.c_lat as f64 * out_lat;
+                }
+                continue;
+            };
+            used += 1;
+            let mut score = [0.0f64; 4];
+            if use_up && p.c_up > 0.0 {
+                let rx = p.up[0] as f64 - e.up[0];
+                let ry = p.up[1] as f64 - e.up[1];
+                let q = (rx * rx + ry * ry) * iu2;
+                let (rho, psi) = rho_psi(q, if HUBER { 0.0 } else { q.sqrt() });
+                let c = p.c_up as f64;
+                cost += c * rho;
+                if JAC {
+                    let a = c * psi * iu2;
+                    let (j0, j1) = (&e.j_up[0], &e.j_up[1]);
+                    for r in 0..N {
+                        let (a0, a1) = (a * j0[r], a * j1[r]);
+                        for cc in r..N {
+                            h[r][cc] += a0 * j0[cc];
+                            h[r][cc] += a1 * j1[cc];
+                        }
+                        score[r] += a * (j0[r] * rx + j1[r] * ry);
+                    }
+                }
+            }
+            if use_lat && p.c_lat > 0.0 {
+                let r = p.sin_lat as f64 - e.sin_lat;
+                let (rho, psi) = rho_psi(r * r * il2, if HUBER { 0.0 } else { r.abs() * inv_sl });
+                let c = p.c_lat as f64;
+                cost += c * rho;
+                if JAC {
+                    let a = c * psi * il2;
+                    let jl = &e.j_lat;
+                    for rr in 0..N {
+                        let ar = a * jl[rr];
+                        for cc in rr..N {
+                            h[rr][cc] += ar * jl[cc];
+                        }
+                        score[rr] += a * jl[rr] * r;
+                    }
+                }
+            }
+            if JAC {
+                for i in 0..N {
+                    g[i] += score[i];
+                }
+            }
+        }
+        let mut out = ViewLin { cost, h, g, used, ..ViewLin::default() };
+        self.add_up_prior::<N>(v, u, &b, JAC, false, &mut out);
+        out
+    }
+
+    /// Gravity prior of a view and symmetrisation of the accumulated upper triangles.
+    fn add_up_prior<const N: usize>(
+        &self,
+        v: &View,
+        u: &Vector3<f64>,
+        b: &nalgebra::Matrix3x2<f64>,
+        jac: bool,
+        meat: bool,
+        out: &mut ViewLin,
+    ) {
+        if let Some((up0, info)) = v.up_prior {
+            // Residual Bᵀ(u0 − u) with unit Jacobian in the tangent chart.
+            let r = b.transpose() * (up0 - u);
+            // Far from the prior (> 90°) the tangent residual shrinks; use the chord instead.
+            let chord = (up0 - u).norm_squared();
+            out.cost += info * chord.max(r.norm_squared());
+            if jac {
+                for i in 0..2 {
+                    out.h[i][i] += info;
+                    out.g[i] += info * r[i];
+                    if meat {
+                        out.meat[i][i] += info;
+                        out.bread[i][i] += info;
+                    }
+                }
+            }
+        }
+        for r in 0..N {
+            for c in 0..r {
+                out.h[r][c] = out.h[c][r];
+                out.meat[r][c] = out.meat[c][r];
+                out.bread[r][c] = out.bread[c][r];
+            }
         }
     }
 
@@ -208,30 +406,7 @@ impl Settings {
                 }
             }
         }
-        if let Some((up0, info)) = v.up_prior {
-            // Residual Bᵀ(u0 − u) with unit Jacobian in the tangent chart.
-            let r = b.transpose() * (up0 - u);
-            // Far from the prior (> 90°) the tangent residual shrinks; use the chord instead.
-            let chord = (up0 - u).norm_squared();
-            out.cost += info * chord.max(r.norm_squared());
-            if jac {
-                for i in 0..2 {
-                    out.h[i][i] += info;
-                    out.g[i] += info * r[i];
-                    if meat {
-                        out.meat[i][i] += info;
-                        out.bread[i][i] += info;
-                    }
-                }
-            }
-        }
-        for r in 0..N {
-            for c in 0..r {
-                out.h[r][c] = out.h[c][r];
-                out.meat[r][c] = out.meat[c][r];
-                out.bread[r][c] = out.bread[c][r];
-            }
-        }
+        self.add_up_prior::<N>(v, u, &b, jac, meat, &mut out);
         out
     }
 
@@ -454,5 +629,117 @@ impl Settings {
             }
         }
         (h, br, m, lins)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fields::{FieldObservation, prepare};
+    use calib_core::camera::up_from_roll_pitch;
+    use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn views(kind: FieldCameraKind) -> Vec<View> {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let sc = random_scene(kind, 2, 320, 240, &mut rng);
+        let noise = FieldNoise {
+            up_sigma_rad: 2f64.to_radians(),
+            latitude_sigma_rad: 2f64.to_radians(),
+            outlier_fraction: 0.2,
+        };
+        sc.fields(40, 30, &noise, &mut rng)
+            .into_iter()
+            .map(|f| {
+                let obs = FieldObservation {
+                    stamp_ns: 0,
+                    image_width: 320,
+                    image_height: 240,
+                    fields: crate::PerspectiveFields {
+                        width: f.width,
+                        height: f.height,
+                        up: f.up,
+                        latitude: f.latitude,
+                        up_confidence: f.up_confidence,
+                        latitude_confidence: f.latitude_confidence,
+                    },
+                    gravity_prior: None,
+                    effective_samples: None,
+                    intrinsics_sigma_floor: None,
+                };
+                prepare(&obs, [159.5, 119.5]).unwrap()
+            })
+            .collect()
+    }
+
+    fn settings(model: FieldModel, loss: RobustLoss, use_up: bool, use_lat: bool) -> Settings {
+        Settings {
+            model,
+            sigma_up: 1f64.to_radians(),
+            sigma_lat: 1f64.to_radians(),
+            loss,
+            use_up,
+            use_lat,
+            intrinsics_prior: None,
+            l_range: (3.0, 8.0),
+            k_range: model.distortion_range(),
+            cost_tolerance: 1e-9,
+            step_tolerance: 1e-9,
+            lambda0: 0.1,
+        }
+    }
+
+    fn reference(st: &Settings, v: &View, u: &Vector3<f64>, l: f64, k: f64, jac: bool) -> ViewLin {
+        match st.model {
+            FieldModel::Pinhole => st.lin_view_n::<3, 0>(v, u, l, k, jac, false),
+            FieldModel::SimpleRadial => st.lin_view_n::<4, 1>(v, u, l, k, jac, false),
+            FieldModel::Division => st.lin_view_n::<4, 2>(v, u, l, k, jac, false),
+            FieldModel::Ucm => st.lin_view_n::<4, 3>(v, u, l, k, jac, false),
+        }
+    }
+
+    /// The specialised kernels give the generic kernel's sums up to rounding in ρ (the
+    /// Huber ρ from the squared residual instead of the square of its root: ~1e-16
+    /// relative); 1e-12 relative leaves room for that and nothing else.
+    #[test]
+    fn fast_kernels_match_the_generic_kernel() {
+        let cases = [
+            (FieldCameraKind::Pinhole, FieldModel::Pinhole, 0.0),
+            (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial, -0.1),
+            (FieldCameraKind::Division, FieldModel::Division, -0.2),
+            (FieldCameraKind::Ucm, FieldModel::Ucm, 0.5),
+        ];
+        let losses = [RobustLoss::Huber { k: 1.0 }, RobustLoss::Trivial, RobustLoss::Cauchy { c: 3.0 }];
+        let mut compared = 0;
+        for (kind, model, k) in cases {
+            let vs = views(kind);
+            for loss in losses {
+                for (use_up, use_lat) in [(true, true), (true, false), (false, true)] {
+                    let st = settings(model, loss, use_up, use_lat);
+                    for (i, v) in vs.iter().enumerate() {
+                        // Off the truth (large residuals, Huber outliers) and a wide focal.
+                        let u = up_from_roll_pitch(0.1 * i as f64 - 0.2, 0.3);
+                        for l in [200f64.ln(), 400f64.ln()] {
+                            for jac in [false, true] {
+                                let a = st.lin_view(v, &u, l, k, jac, false);
+                                let b = reference(&st, v, &u, l, k, jac);
+                                let close = |x: f64, y: f64| (x - y).abs() <= 1e-12 * (1.0 + x.abs().max(y.abs()));
+                                assert_eq!(a.used, b.used);
+                                assert!(close(a.cost, b.cost), "{model:?} {loss:?}: {} vs {}", a.cost, b.cost);
+                                for r in 0..4 {
+                                    assert!(close(a.g[r], b.g[r]), "{model:?} {loss:?} g[{r}]");
+                                    for c in 0..4 {
+                                        assert!(close(a.h[r][c], b.h[r][c]), "{model:?} {loss:?} h[{r}][{c}]");
+                                    }
+                                }
+                                compared += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(compared, 4 * 3 * 3 * 2 * 2 * 2);
     }
 }
