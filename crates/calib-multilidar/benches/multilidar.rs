@@ -1,97 +1,88 @@
-//! Benchmarks: end to end for 2 and 3 LiDARs on the synthetic U-turn, and the joint
-//! registration alone against points per view and mixture size.
+//! Benchmark binary (prints figures; `harness = false`, no criterion: one end-to-end solve takes
+//! seconds, so a handful of timed repetitions is the measurement):
+//! - end to end (filter, extraction, all registration rounds, solve) for 2 and 3 LiDARs with
+//!   200 sweeps per LiDAR on the synthetic U-turn;
+//! - the joint registration alone against points per view and the number of mixture components.
+//!
+//! `cargo bench -p calib-multilidar --bench multilidar` (add `-- quick` for one repetition,
+//! `-- registration` for the registration part alone).
 use calib_multilidar::registration::{RegistrationConfig, register};
-use calib_multilidar::{Calibrator, Config, ImuMeasurement, Observation, PoseMeasurement, Sweep};
+use calib_multilidar::testing::observations;
+use calib_multilidar::{Calibrator, Config};
 use calib_synth::multilidar::{Scenario, generate};
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
-use nalgebra::{Matrix6, Vector3, Vector6};
+use nalgebra::Vector3;
+use std::time::Instant;
 
-fn observations(sc: &Scenario, seed: u64) -> (Vec<Observation>, Vec<nalgebra::Isometry3<f64>>) {
-    let data = generate(sc, seed);
-    let pn = sc.pose_noise;
-    let cov = Matrix6::from_diagonal(&Vector6::new(
-        pn.position_m.powi(2),
-        pn.position_m.powi(2),
-        pn.position_m.powi(2),
-        pn.roll_pitch_rad.powi(2),
-        pn.roll_pitch_rad.powi(2),
-        pn.yaw_rad.powi(2),
-    ));
-    let mut obs = Vec::new();
-    for p in &data.poses {
-        obs.push(Observation::Pose(PoseMeasurement {
-            time_s: p.time_s,
-            world_from_vehicle: p.world_from_vehicle,
-            covariance: cov,
-        }));
-        obs.push(Observation::Imu(ImuMeasurement {
-            time_s: p.time_s + 1e-4,
-            yaw_rate_rad_s: p.yaw_rate_rad_s,
-            yaw_rate_std_rad_s: pn.yaw_rate_rad_s,
-            roll_pitch_rad: None,
-            attitude_std_rad: 0.0,
-        }));
-    }
-    for s in &data.sweeps {
-        obs.push(Observation::Sweep(Sweep {
-            sensor: s.sensor,
-            time_s: s.time_s,
-            points: s.points.clone(),
-            point_time_s: None,
-        }));
-    }
-    obs.sort_by(|a, b| a.time_s().total_cmp(&b.time_s()));
-    (obs, data.initial_vehicle_from_lidar)
+/// Median of the wall times of `reps` runs of `f` (s).
+fn time_it(reps: usize, mut f: impl FnMut()) -> f64 {
+    let mut v: Vec<f64> = (0..reps)
+        .map(|_| {
+            let t0 = Instant::now();
+            f();
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
-fn end_to_end(c: &mut Criterion) {
-    let mut g = c.benchmark_group("end_to_end_u_turn");
-    g.sample_size(10);
-    for (three, rate) in [(false, 2.0), (false, 6.0), (true, 2.0)] {
+fn end_to_end(reps: usize) {
+    println!("end to end, U-turn, 200 sweeps per LiDAR (median of {reps}):");
+    for three in [false, true] {
         let mut sc = Scenario::u_turn(three);
-        sc.sweep_rate_hz = rate;
-        let (obs, init) = observations(&sc, 1);
-        let cfg = Config { initial_vehicle_from_lidar: init, max_sweeps_per_sensor: 200, ..Config::default() };
+        sc.sweep_rate_hz = 200.0 / sc.drive.duration_s();
+        let data = generate(&sc, 1);
+        let n = sc.vehicle_from_lidar.len();
+        let cfg = Config {
+            initial_vehicle_from_lidar: data.initial_vehicle_from_lidar.clone(),
+            max_sweeps_per_sensor: 200,
+            ..Config::default()
+        };
         let Ok(mut cal) = Calibrator::new(cfg) else {
             eprintln!("bad bench config");
             continue;
         };
-        for o in obs {
+        let t_push = Instant::now();
+        for o in observations(&sc, &data) {
             let _ = cal.push(o);
         }
-        let sweeps: usize = cal.progress().sweeps_per_sensor.iter().sum();
-        let id = format!("{}_lidars_{}_sweeps_with_target", if three { 3 } else { 2 }, sweeps);
-        let t0 = std::time::Instant::now();
-        if let Err(e) = cal.solve() {
-            eprintln!("{id}: solve failed: {e}");
-            continue;
-        }
-        // One timed solve is printed even when the criterion benchmark is filtered out.
-        eprintln!("{id}: single solve {:.2} s", t0.elapsed().as_secs_f64());
-        g.bench_function(BenchmarkId::from_parameter(id), |b| b.iter(|| cal.solve().ok()));
+        let push_s = t_push.elapsed().as_secs_f64();
+        let sweeps = cal.progress().sweeps_per_sensor;
+        let mut views = Vec::new();
+        let solve_s = time_it(reps, || {
+            if let Ok(r) = cal.solve() {
+                views = r.usage.views_per_sensor;
+            }
+        });
+        println!(
+            "  {n} LiDARs, sweeps {sweeps:?}, views with the target {views:?}: push {push_s:.2} s, solve {solve_s:.2} s"
+        );
     }
-    g.finish();
 }
 
-fn registration(c: &mut Criterion) {
+fn registration(reps: usize) {
     let sc = Scenario::u_turn(false);
     let data = generate(&sc, 2);
+    // Sweeps in the world at the true poses and extrinsics (the registration starts there).
     let views: Vec<Vec<Vector3<f64>>> = data
         .sweeps
         .iter()
-        .filter(|s| s.points.len() > 200)
+        .filter(|s| s.points.len() > 800)
         .map(|s| {
             let tf = s.true_world_from_vehicle * data.true_vehicle_from_lidar[s.sensor];
             s.points.iter().map(|p| tf.transform_point(&(*p).into()).coords).collect()
         })
         .collect();
-    let mut g = c.benchmark_group("registration");
-    g.sample_size(10);
-    for pts in [200usize, 800] {
-        for spacing in [0.2f64, 0.1] {
+    println!(
+        "joint registration alone, {} views (15 isotropic EM + 5 point-to-plane iterations, median of {reps}):",
+        views.len()
+    );
+    println!("  points/view | most components | components | time s");
+    for pts in [100usize, 200, 400, 800] {
+        for max_centres in [100usize, 300, 800] {
             let cfg = RegistrationConfig {
                 max_points_per_view: pts,
-                centre_spacing_m: spacing,
+                max_centres,
                 iterations_isotropic: 15,
                 iterations_refine: 5,
                 ..RegistrationConfig::default()
@@ -103,12 +94,20 @@ fn registration(c: &mut Criterion) {
             )
             .map(|r| r.centres.len())
             .unwrap_or(0);
-            let id = format!("{}_views_{}_pts_{}_centres", views.len(), pts, k);
-            g.bench_function(BenchmarkId::from_parameter(id), |b| b.iter(|| register(&views, None, &cfg).ok()));
+            let t = time_it(reps, || {
+                let _ = register(&views, None, &cfg);
+            });
+            println!("  {pts:11} | {max_centres:15} | {k:10} | {t:.3}");
         }
     }
-    g.finish();
 }
 
-criterion_group!(benches, end_to_end, registration);
-criterion_main!(benches);
+fn main() {
+    // `cargo bench` passes `--bench`; `quick` asks for one repetition.
+    let quick = std::env::args().any(|a| a == "quick");
+    let reps = if quick { 1 } else { 3 };
+    if !std::env::args().any(|a| a == "registration") {
+        end_to_end(reps);
+    }
+    registration(reps);
+}

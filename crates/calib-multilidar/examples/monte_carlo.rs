@@ -4,23 +4,14 @@
 //!
 //! `cargo run --profile test -p calib-multilidar --example monte_carlo -- [runs] [sensors]`
 
-use calib_multilidar::{Calibrator, Config, ImuMeasurement, Observation, PoseMeasurement, Sweep};
+use calib_multilidar::testing::observations;
+use calib_multilidar::{Calibrator, Config};
 use calib_synth::multilidar::{Scenario, generate};
-use nalgebra::{Matrix6, Vector6};
 
 fn main() {
     let runs: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(8);
     let three = std::env::args().nth(2).is_some_and(|s| s == "3");
     let sc = Scenario::u_turn(three);
-    let pn = sc.pose_noise;
-    let cov = Matrix6::from_diagonal(&Vector6::new(
-        pn.position_m.powi(2),
-        pn.position_m.powi(2),
-        pn.position_m.powi(2),
-        pn.roll_pitch_rad.powi(2),
-        pn.roll_pitch_rad.powi(2),
-        pn.yaw_rad.powi(2),
-    ));
     // Per sensor > 0: sensor-to-sensor error (rotation vector, reference frame... vehicle frame)
     // normalised by the relative std; per sensor: S2V rotation error normalised by its std.
     let mut z_rel: Vec<[f64; 6]> = Vec::new();
@@ -31,31 +22,7 @@ fn main() {
         let data = generate(&sc, 1000 + seed);
         let cfg = Config { initial_vehicle_from_lidar: data.initial_vehicle_from_lidar.clone(), ..Config::default() };
         let Ok(mut cal) = Calibrator::new(cfg) else { continue };
-        let mut obs = Vec::new();
-        for p in &data.poses {
-            obs.push(Observation::Pose(PoseMeasurement {
-                time_s: p.time_s,
-                world_from_vehicle: p.world_from_vehicle,
-                covariance: cov,
-            }));
-            obs.push(Observation::Imu(ImuMeasurement {
-                time_s: p.time_s + 1e-4,
-                yaw_rate_rad_s: p.yaw_rate_rad_s,
-                yaw_rate_std_rad_s: pn.yaw_rate_rad_s,
-                roll_pitch_rad: None,
-                attitude_std_rad: 0.0,
-            }));
-        }
-        for s in &data.sweeps {
-            obs.push(Observation::Sweep(Sweep {
-                sensor: s.sensor,
-                time_s: s.time_s,
-                points: s.points.clone(),
-                point_time_s: None,
-            }));
-        }
-        obs.sort_by(|a, b| a.time_s().total_cmp(&b.time_s()));
-        for o in obs {
+        for o in observations(&sc, &data) {
             let _ = cal.push(o);
         }
         let t0 = std::time::Instant::now();

@@ -2,10 +2,10 @@
 
 use crate::Error;
 use crate::direct::{DirectConfig, ResidualStats, register_direct};
-use crate::extract::{ExtractConfig, ExtractFailure, WorldBox, auto_target_box, extract_target};
+use crate::extract::{ExtractConfig, ExtractFailure, WorldBox, auto_target_box, extract_target_and_ground};
 use crate::mathx::{rot_rpy, wrap_angle};
 use crate::observation::*;
-use crate::refine::{SensorView, refine_relative};
+use crate::refine::{SensorView, ground_offsets, ground_tilts, refine_relative};
 use crate::registration::{RegistrationConfig, register};
 use crate::solve::{AXIS_NAMES, SolveConfig, ViewInput, obb_corners, solve_two_stage};
 use crate::ukf::{self, InitialState, Measurement, State, StateCov, UkfConfig};
@@ -67,6 +67,10 @@ pub struct Config {
     pub ukf: UkfConfig,
     /// Most target sweeps per sensor used (evenly spaced).
     pub max_sweeps_per_sensor: usize,
+    /// A sensor with fewer usable target sweeps is not calibrated: it is held at its initial
+    /// value with a warning that names the count (a handful of views from one place does not
+    /// determine six degrees of freedom; the registration would return a confident wrong pose).
+    pub min_target_sweeps_per_sensor: usize,
     /// Most target points per sweep used (evenly strided).
     pub max_points_per_sweep: usize,
     /// A sweep inside a pose gap longer than this gets no pose (s).
@@ -109,6 +113,7 @@ impl Default for Config {
             direct: DirectConfig::default(),
             ukf: UkfConfig::default(),
             max_sweeps_per_sensor: 60,
+            min_target_sweeps_per_sensor: 5,
             max_points_per_sweep: 800,
             max_pose_gap_s: 0.5,
             max_pose_std_m: 0.3,
@@ -200,6 +205,12 @@ impl Config {
         check("max_pose_gap_s", self.max_pose_gap_s, self.max_pose_gap_s > 0.0, "> 0")?;
         check("max_pose_std_m", self.max_pose_std_m, self.max_pose_std_m > 0.0, "> 0")?;
         check("max_sweeps_per_sensor", self.max_sweeps_per_sensor as f64, self.max_sweeps_per_sensor >= 2, ">= 2")?;
+        check(
+            "min_target_sweeps_per_sensor",
+            self.min_target_sweeps_per_sensor as f64,
+            self.min_target_sweeps_per_sensor >= 2,
+            ">= 2",
+        )?;
         check("max_points_per_sweep", self.max_points_per_sweep as f64, self.max_points_per_sweep >= 10, ">= 10")?;
         if let TargetRegion::Box(b) = &self.target {
             let ok = (b.max - b.min).iter().all(|d| *d > 0.0);
@@ -366,8 +377,13 @@ pub struct Report {
 /// Most target points per sweep kept in [`Report::target_points_final`].
 pub const TARGET_POINTS_PER_VIEW: usize = 300;
 
-/// A sweep's vehicle pose and its extracted target points (world).
-type PosedTarget = (Isometry3<f64>, Vec<Vector3<f64>>);
+/// A sweep's vehicle pose, its extracted target points and the ground near them (world).
+type PosedTarget = (Isometry3<f64>, Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
+/// At most `cap` points of `pts`, evenly strided.
+fn thin(pts: &[Vector3<f64>], cap: usize) -> Vec<Vector3<f64>> {
+    pts.iter().step_by(pts.len().div_ceil(cap.max(1)).max(1)).copied().collect()
+}
 
 /// Source indices for the filter's gate statistics.
 const SRC_POSE: usize = 0;
@@ -381,6 +397,16 @@ const N_SRC: usize = 6;
 const PROGRESS_POSE_TOLERANCE_S: f64 = 0.5;
 /// Heading change below which the drive counts as straight for the progress hint (rad).
 const STRAIGHT_HEADING_RAD: f64 = 0.35;
+/// Passes of (ground heights, sensor-level refinement) before the last round.
+const REFINE_PASSES: usize = 1;
+/// A sensor whose ground near the target lies farther than this from the reference's after
+/// calibration is reported (m): 2.5 times the 2 cm ground roughness + range noise of a road.
+const GROUND_MISMATCH_M: f64 = 0.05;
+/// A sensor whose ground plane near the target is tilted against the reference's by more than
+/// this after calibration is reported (rad). Empirical: the planes of strips seen from
+/// different sides disagree by up to ~0.5 degree on correct synthetic results (seed 12) and
+/// by ~2.8 degrees where a sensor's pitch was 0.6 degree off (Monte Carlo seed 1006).
+const GROUND_TILT_MISMATCH_RAD: f64 = 1.5 * std::f64::consts::PI / 180.0;
 /// Upper limit of the coarse registration's initial standard deviation (m).
 const MAX_COARSE_SIGMA_M: f64 = 1.0;
 
@@ -922,8 +948,10 @@ impl Calibrator {
         );
         let expected_m = self.cfg.prior_rotation_std_rad * lever + self.cfg.prior_translation_std_m;
         let mut current = self.cfg.initial_vehicle_from_lidar.clone();
-        let min_views = 2;
+        let min_views = self.cfg.min_target_sweeps_per_sensor;
         let mut last = None;
+        let mut final_ground_offsets = vec![None; n];
+        let mut final_ground_tilts = vec![None; n];
         for (round, rc) in self.cfg.registration_rounds.iter().enumerate() {
             let mut reg_cfg = rc.clone();
             if round == 0 {
@@ -939,20 +967,48 @@ impl Calibrator {
                     let tf = p.pose * corr * p.pose.inverse();
                     let world: Vec<Vector3<f64>> =
                         p.world.iter().map(|q| tf.transform_point(&(*q).into()).coords).collect();
-                    if let Ok(pts) = extract_target(&world, &bx, &self.cfg.extract, &mut rng) {
+                    if let Ok((pts, ground)) = extract_target_and_ground(&world, &bx, &self.cfg.extract, &mut rng) {
                         seen[p.sensor] += 1;
-                        let stride = pts.len().div_ceil(self.cfg.max_points_per_sweep).max(1);
                         sv.push(SensorView {
                             sensor: p.sensor,
                             world_from_vehicle: p.pose,
-                            world_pts: pts.iter().step_by(stride).copied().collect(),
+                            world_pts: thin(&pts, self.cfg.max_points_per_sweep),
+                            ground_pts: thin(&ground, self.cfg.max_points_per_sweep),
                         });
                     }
                 }
                 let reference = seen.iter().position(|&c| c >= min_views).unwrap_or(0);
-                let corr = refine_relative(&sv, n, reference, &reg_cfg, self.cfg.relative_refine_iterations);
-                for (c, k) in current.iter_mut().zip(&corr) {
-                    *c = k * *c;
+                // Heights: every sensor's ground near the target onto the reference's (a flat
+                // patch of ground). The target's vertical faces leave a sensor's height free and
+                // its grazing top faces fix it weakly; the registration can settle decimetres off.
+                // Alternated with the refinement, which then starts from matching ground.
+                let move_sensor = |sv: &mut Vec<SensorView>, s: usize, k: &Isometry3<f64>| {
+                    for v in sv.iter_mut().filter(|v| v.sensor == s) {
+                        let t = v.world_from_vehicle * k * v.world_from_vehicle.inverse();
+                        for q in v.world_pts.iter_mut().chain(v.ground_pts.iter_mut()) {
+                            *q = t.transform_point(&(*q).into()).coords;
+                        }
+                    }
+                };
+                for pass in 0..=REFINE_PASSES {
+                    let offs = ground_offsets(&sv, n, reference);
+                    for (s, off) in offs.into_iter().enumerate() {
+                        if s != reference
+                            && let Some((h, _)) = off
+                        {
+                            let dz = Isometry3::translation(0.0, 0.0, -h);
+                            current[s] = dz * current[s];
+                            move_sensor(&mut sv, s, &dz);
+                        }
+                    }
+                    if pass == REFINE_PASSES {
+                        break;
+                    }
+                    let corr = refine_relative(&sv, n, reference, &reg_cfg, self.cfg.relative_refine_iterations);
+                    for (s, k) in corr.iter().enumerate() {
+                        current[s] = k * current[s];
+                        move_sensor(&mut sv, s, k);
+                    }
                 }
             }
             let mut u = usage.clone();
@@ -963,8 +1019,8 @@ impl Calibrator {
                 let tf = p.pose * corr * p.pose.inverse();
                 let world: Vec<Vector3<f64>> =
                     p.world.iter().map(|q| tf.transform_point(&(*q).into()).coords).collect();
-                match extract_target(&world, &bx, &self.cfg.extract, &mut rng) {
-                    Ok(pts) => per_sensor[p.sensor].push((p.pose, pts)),
+                match extract_target_and_ground(&world, &bx, &self.cfg.extract, &mut rng) {
+                    Ok((pts, ground)) => per_sensor[p.sensor].push((p.pose, pts, ground)),
                     Err(ExtractFailure::NotInView) => u.target_not_in_view[p.sensor] += 1,
                     Err(_) => u.target_rejected[p.sensor] += 1,
                 }
@@ -978,9 +1034,12 @@ impl Calibrator {
                 let k = v.len().min(self.cfg.max_sweeps_per_sensor);
                 for i in 0..k {
                     let idx = if k > 1 { i * (v.len() - 1) / (k - 1) } else { 0 };
-                    let (pose, pts) = &v[idx];
-                    let stride = pts.len().div_ceil(self.cfg.max_points_per_sweep);
-                    views.push(pts.iter().step_by(stride.max(1)).copied().collect());
+                    let (pose, pts, ground) = &v[idx];
+                    // The ground near the target joins the view: where sensors see the same patch
+                    // it ties their heights and tilts together.
+                    let mut all = pts.clone();
+                    all.extend_from_slice(ground);
+                    views.push(thin(&all, self.cfg.max_points_per_sweep));
                     meta.push((s, *pose));
                 }
             }
@@ -1024,7 +1083,7 @@ impl Calibrator {
                     // and to the final extrinsic.
                     let to_init = self.cfg.initial_vehicle_from_lidar[s] * current[s].inverse();
                     let to_final = out.vehicle_from_lidar[s] * current[s].inverse();
-                    for (pose, pts) in v {
+                    for (pose, pts, _) in v {
                         let a = pose * to_init * pose.inverse();
                         let b = pose * to_final * pose.inverse();
                         let stride = pts.len().div_ceil(TARGET_POINTS_PER_VIEW).max(1);
@@ -1035,6 +1094,26 @@ impl Calibrator {
                     }
                 }
             }
+            if is_last {
+                let sv: Vec<SensorView> = per_sensor
+                    .iter()
+                    .enumerate()
+                    .flat_map(|(s, v)| {
+                        let to_final = out.vehicle_from_lidar[s] * current[s].inverse();
+                        v.iter().map(move |(pose, _, ground)| {
+                            let b = pose * to_final * pose.inverse();
+                            SensorView {
+                                sensor: s,
+                                world_from_vehicle: *pose,
+                                world_pts: Vec::new(),
+                                ground_pts: ground.iter().map(|q| b.transform_point(&(*q).into()).coords).collect(),
+                            }
+                        })
+                    })
+                    .collect();
+                final_ground_offsets = ground_offsets(&sv, n, out.reference);
+                final_ground_tilts = ground_tilts(&sv, n, out.reference);
+            }
             current = out.vehicle_from_lidar.clone();
             last = Some((out, u, med, per_sensor.iter().map(Vec::len).collect::<Vec<_>>(), pts_initial, pts_final));
         }
@@ -1042,10 +1121,47 @@ impl Calibrator {
             return Err(Error::TooFewTargetSweeps { min: min_views, got: 0 });
         };
         usage = u;
+        let mut out = out;
+        for (s, h) in final_ground_offsets.iter().enumerate() {
+            if let Some((h, _)) = h
+                && h.abs() > GROUND_MISMATCH_M
+                && s != out.reference
+                && out.active.get(s).copied().unwrap_or(false)
+            {
+                // Not a confident answer: the height gets the prior's variance.
+                let pz = self.cfg.prior_translation_std_m.powi(2);
+                out.relative_covariance[s][(2, 2)] = out.relative_covariance[s][(2, 2)].max(2.0 * pz);
+                out.covariance[s][(2, 2)] = out.covariance[s][(2, 2)].max(pz);
+                warnings.push(format!(
+                    "sensor {s}: its ground near the target lies {:.1} cm {} sensor {}'s after calibration; its height and tilt relative to that sensor are not trustworthy (uneven ground, or views that share no surface)",
+                    100.0 * h.abs(),
+                    if *h > 0.0 { "above" } else { "below" },
+                    out.reference
+                ));
+            }
+        }
+        for (s, a) in final_ground_tilts.iter().enumerate() {
+            if let Some(a) = a
+                && *a > GROUND_TILT_MISMATCH_RAD
+                && s != out.reference
+                && out.active.get(s).copied().unwrap_or(false)
+            {
+                let pr = self.cfg.prior_rotation_std_rad.powi(2);
+                for k in 3..5 {
+                    out.relative_covariance[s][(k, k)] = out.relative_covariance[s][(k, k)].max(2.0 * pr);
+                    out.covariance[s][(k, k)] = out.covariance[s][(k, k)].max(pr);
+                }
+                warnings.push(format!(
+                    "sensor {s}: its ground near the target is tilted {:.2} degrees against sensor {}'s after calibration; its roll and pitch relative to that sensor are not trustworthy (uneven ground, or views that share no surface)",
+                    a.to_degrees(),
+                    out.reference
+                ));
+            }
+        }
         for (s, &c) in usable.iter().enumerate() {
             if c < min_views {
                 warnings.push(format!(
-                    "sensor {s}: {c} usable target sweeps (need {min_views}); its extrinsic is held at the initial value"
+                    "sensor {s} sees the target in only {c} usable sweeps (need {min_views}); its extrinsic is held at the initial value"
                 ));
             }
         }

@@ -46,6 +46,13 @@ pub struct ExtractConfig {
     pub min_points: usize,
     /// Smallest x-y area of the target points' bounding box (m^2).
     pub min_area_m2: f64,
+    /// Ground points returned with the target by [`extract_target_and_ground`], at most this
+    /// many per target point (evenly strided; 0: none). The ground around the target is one
+    /// plane every sensor sees, even where their views of the target share no surface: it
+    /// fixes each view's height and tilt, which the target's grazing top faces determine only
+    /// weakly (a sensor that sees the target from one side can otherwise trade its pitch
+    /// against its height, and a sensor its height against the others').
+    pub ground_points_per_target_point: f64,
 }
 
 impl Default for ExtractConfig {
@@ -59,9 +66,14 @@ impl Default for ExtractConfig {
             outlier_min_neighbours: 10,
             min_points: 50,
             min_area_m2: 0.3,
+            ground_points_per_target_point: 1.0,
         }
     }
 }
+
+/// Largest share of a sweep's box points below its ground plane for the plane to count as the
+/// ground in [`extract_target_and_ground`].
+const MAX_BELOW_GROUND_SHARE: f64 = 0.02;
 
 /// Why a sweep gave no target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -141,15 +153,31 @@ pub fn extract_target<R: Rng>(
     cfg: &ExtractConfig,
     rng: &mut R,
 ) -> Result<Vec<Vector3<f64>>, ExtractFailure> {
+    extract_target_and_ground(world_pts, bx, cfg, rng).map(|(t, _)| t)
+}
+
+/// Target points and ground points of one sweep (world).
+pub type TargetAndGround = (Vec<Vector3<f64>>, Vec<Vector3<f64>>);
+
+/// Like [`extract_target`], and also the ground points in the box (on the sweep's ground plane,
+/// at most `ground_points_per_target_point` per target point, evenly strided; empty when that
+/// is 0 or no ground plane was found). `(target, ground)`.
+pub fn extract_target_and_ground<R: Rng>(
+    world_pts: &[Vector3<f64>],
+    bx: &WorldBox,
+    cfg: &ExtractConfig,
+    rng: &mut R,
+) -> Result<TargetAndGround, ExtractFailure> {
     let inside: Vec<Vector3<f64>> = world_pts.iter().filter(|p| bx.contains(p)).copied().collect();
     if inside.len() < cfg.min_points {
         return Err(ExtractFailure::NotInView);
     }
-    let above: Vec<Vector3<f64>> = match fit_ground(&inside, cfg, rng) {
+    let ground = fit_ground(&inside, cfg, rng);
+    let above: Vec<Vector3<f64>> = match ground {
         Some(pl) => {
             inside.iter().filter(|p| pl.normal.dot(p) - pl.d >= cfg.min_height_above_ground_m).copied().collect()
         }
-        None => inside,
+        None => inside.clone(),
     };
     let kept = remove_outliers(&above, cfg.outlier_radius_m, cfg.outlier_min_neighbours);
     if kept.len() < cfg.min_points {
@@ -163,7 +191,24 @@ pub fn extract_target<R: Rng>(
     if (hi.x - lo.x) * (hi.y - lo.y) < cfg.min_area_m2 {
         return Err(ExtractFailure::TooSmall);
     }
-    Ok(kept)
+    let mut ground_pts = Vec::new();
+    // Only a plane at the bottom of the box's points is ground: a view that sees little ground
+    // finds its largest horizontal plane on a top face of the target, with target below it.
+    let below =
+        ground.map_or(0, |pl| inside.iter().filter(|p| pl.normal.dot(p) - pl.d < -2.0 * cfg.ground_distance_m).count());
+    if let Some(pl) = ground
+        && cfg.ground_points_per_target_point > 0.0
+        && (below as f64) < MAX_BELOW_GROUND_SHARE * inside.len() as f64
+    {
+        let on: Vec<Vector3<f64>> =
+            inside.iter().filter(|p| (pl.normal.dot(p) - pl.d).abs() < cfg.ground_distance_m).copied().collect();
+        let cap = (cfg.ground_points_per_target_point * kept.len() as f64).ceil() as usize;
+        if cap > 0 && !on.is_empty() {
+            let stride = on.len().div_ceil(cap).max(1);
+            ground_pts.extend(on.iter().step_by(stride));
+        }
+    }
+    Ok((kept, ground_pts))
 }
 
 /// Automatic target box: in every sweep its own ground plane (so a sensor's tilt error cannot
@@ -284,6 +329,10 @@ mod tests {
         let out = extract_target(&pts, &bx, &ExtractConfig::default(), &mut rng).unwrap();
         assert!(out.iter().all(|p| p.z > 0.1));
         assert!(out.len() >= 700, "kept {}", out.len());
+        // With the ground: at most one ground point per target point, all on the ground.
+        let (t, g) = extract_target_and_ground(&pts, &bx, &ExtractConfig::default(), &mut rng).unwrap();
+        assert_eq!(t.len(), out.len());
+        assert!(!g.is_empty() && g.len() <= t.len() && g.iter().all(|p| p.z.abs() < 1e-9), "{}", g.len());
         let auto = auto_target_box(&[pts], &ExtractConfig::default(), 3.0, 0.5, &mut rng).unwrap();
         assert!(auto.contains(&Vector3::new(1.3, 1.3, 0.5)));
         assert!(!auto.contains(&Vector3::new(3.9, 3.9, 0.0)));

@@ -33,14 +33,29 @@
 //! Pipeline of `solve` (motion mode): UKF + RTS smoother over all motion input, poses SLERPed to
 //! every sweep (and every point when per-point times are given); target box (configured or
 //! automatic); per round of `Config::registration_rounds` (coarse to fine): world clouds with
-//! the current extrinsics, target extraction, joint registration, two-stage solve, update. Before
-//! the last round a sensor-level point-to-plane refinement (private module `refine`) refines
-//! the sensor-to-sensor errors with every view of a sensor moving rigidly with its
-//! extrinsic; the last round's solve then only estimates the common error.
+//! the current extrinsics, target extraction (the target and the ground in its box), joint
+//! registration, two-stage solve, update. Before the last round a sensor-level point-to-plane
+//! refinement (private module `refine`) refines the sensor-to-sensor errors with every view of
+//! a sensor moving rigidly with its extrinsic, each sensor against a surface model of the other
+//! sensors' views and against the ground; the last round's solve then only estimates the
+//! common error.
+//!
+//! Heights. Sensors that see the target from different sides share its vertical faces but
+//! little else; vertical faces say nothing about height, and the top faces are seen at grazing
+//! angles, so a sensor's height relative to the others is weakly determined by the target (the
+//! registration settled 10-35 cm off on some seeds, trading height against pitch). The ground
+//! beside the target is one plane for all sensors: before and after the refinement every
+//! sensor's height is set so its ground matches the reference's (a joint fit with one common
+//! slope and one height per sensor), and after the solve a sensor whose ground still
+//! disagrees by more than 5 cm is reported with a warning and the prior's height variance.
+//! This assumes the ground within the target box is flat (a plane, any slope).
 //!
 //! Covariances are Gauss-Newton covariances scaled by the residual variance; the pair residuals
 //! share views, so the naive pair covariance is multiplied by `M/2` (`M` views), which makes it
-//! that of the equivalent per-view least-squares problem.
+//! that of the equivalent per-view least-squares problem; consecutive views of a sensor are
+//! correlated, so it is further multiplied by `(1 + rho) / (1 - rho)` for the lag-1
+//! correlation `rho` of the view residuals (the AR(1) effective sample size,
+//! [`solve::correlation_inflation`]).
 #![deny(missing_docs)]
 
 mod calibrator;
@@ -52,6 +67,8 @@ mod observation;
 mod refine;
 pub mod registration;
 pub mod solve;
+#[cfg(feature = "testing")]
+pub mod testing;
 pub mod ukf;
 
 pub use calibrator::{

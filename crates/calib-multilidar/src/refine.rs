@@ -10,8 +10,8 @@
 //! surfel `k`, Huber loss, Gauss-Newton on the left perturbation of `C_s` (vehicle frame).
 
 use crate::mathx::{Grid, iso_from_vec};
-use crate::registration::{PLANE_GATE_SIGMAS, RegistrationConfig, build_surfels};
-use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
+use crate::registration::{PLANE_GATE_SIGMAS, RegistrationConfig, Surfel, build_surfels};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Vector3, Vector6};
 
 /// One view for the refinement.
 #[derive(Debug, Clone)]
@@ -19,6 +19,26 @@ pub(crate) struct SensorView {
     pub(crate) sensor: usize,
     pub(crate) world_from_vehicle: Isometry3<f64>,
     pub(crate) world_pts: Vec<Vector3<f64>>,
+    /// Ground points near the target (world), residuals against the common ground plane.
+    pub(crate) ground_pts: Vec<Vector3<f64>>,
+}
+
+/// Fewest ground points of a view for its ground residuals.
+pub(crate) const MIN_GROUND_POINTS: usize = 20;
+
+/// A ground plane `n . p = d` (world) with the std of its points about it.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct GroundPlane {
+    pub(crate) n: Vector3<f64>,
+    pub(crate) d: f64,
+    pub(crate) sigma: f64,
+}
+
+impl GroundPlane {
+    /// Signed height of `p` above the plane (m).
+    pub(crate) fn height(&self, p: &Vector3<f64>) -> f64 {
+        self.n.dot(p) - self.d
+    }
 }
 
 /// Point-to-plane gate of the first iteration (m), shrinking by `GATE_SHRINK` per iteration
@@ -51,20 +71,66 @@ pub(crate) fn refine_relative(
                 v.world_pts.iter().map(|p| t.transform_point(&(*p).into()).coords).collect()
             })
             .collect();
-        let union: Vec<Vector3<f64>> = moved.iter().flatten().copied().collect();
-        let surfels = build_surfels(&union, cfg.centre_spacing_m, cfg);
-        if surfels.is_empty() {
+        let moved_ground: Vec<Vec<Vector3<f64>>> = views
+            .iter()
+            .map(|v| {
+                let t = v.world_from_vehicle * corr[v.sensor] * v.world_from_vehicle.inverse();
+                v.ground_pts.iter().map(|p| t.transform_point(&(*p).into()).coords).collect()
+            })
+            .collect();
+        // The reference sensor's ground near the target is the plane the other sensors' ground
+        // must lie on (slope from all sensors' ground, height from the reference's, which is held).
+        let plane = joint_ground(views, &moved_ground, n_sensors, reference, cfg.sigma_floor_m).map(|(p, _)| p);
+        // Each sensor registers against a surface model of the OTHER sensors' views only: its
+        // own points would pin it where it is (they move with it), and this refinement is about
+        // the sensor-to-sensor transforms.
+        let models: Vec<Option<(Vec<Surfel>, Grid)>> = (0..n_sensors)
+            .map(|s| {
+                if s == reference {
+                    return None;
+                }
+                let union: Vec<Vector3<f64>> = views
+                    .iter()
+                    .zip(&moved)
+                    .filter(|(v, _)| v.sensor != s)
+                    .flat_map(|(_, m)| m.iter().copied())
+                    .collect();
+                let surfels = build_surfels(&union, cfg.centre_spacing_m, cfg);
+                if surfels.is_empty() {
+                    return None;
+                }
+                let sx: Vec<Vector3<f64>> = surfels.iter().map(|s| s.x).collect();
+                let grid = Grid::new(&sx, cfg.centre_spacing_m.max(0.5 * gate_floor));
+                Some((surfels, grid))
+            })
+            .collect();
+        if models.iter().all(Option::is_none) && plane.is_none() {
             break;
         }
-        let sx: Vec<Vector3<f64>> = surfels.iter().map(|s| s.x).collect();
-        let grid = Grid::new(&sx, cfg.centre_spacing_m.max(0.5 * gate_floor));
         let mut h = vec![Matrix6::<f64>::zeros(); n_sensors];
         let mut g = vec![Vector6::<f64>::zeros(); n_sensors];
-        for (v, pts) in views.iter().zip(&moved) {
+        for ((v, pts), gpts) in views.iter().zip(&moved).zip(&moved_ground) {
             if v.sensor == reference {
                 continue;
             }
             let rinv = v.world_from_vehicle.rotation.inverse();
+            if let Some(pl) = plane.filter(|_| gpts.len() >= MIN_GROUND_POINTS) {
+                let nv = rinv * pl.n;
+                for q in gpts {
+                    let r = pl.height(q);
+                    if r.abs() > PLANE_GATE_SIGMAS * pl.sigma.max(huber) {
+                        continue;
+                    }
+                    let hub = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
+                    let w = hub / (pl.sigma * pl.sigma);
+                    let u = v.world_from_vehicle.inverse_transform_point(&(*q).into()).coords;
+                    let jr = u.cross(&nv);
+                    let j = Vector6::new(nv.x, nv.y, nv.z, jr.x, jr.y, jr.z);
+                    h[v.sensor] += w * j * j.transpose();
+                    g[v.sensor] += w * r * j;
+                }
+            }
+            let Some((surfels, grid)) = &models[v.sensor] else { continue };
             for q in pts {
                 let mut best: Option<(f64, usize)> = None;
                 grid.for_each_near(q, |k| {
@@ -109,4 +175,115 @@ pub(crate) fn refine_relative(
         }
     }
     corr
+}
+
+/// A sensor's ground height above the reference's (m) and its number of ground points.
+pub(crate) type GroundOffset = Option<(f64, usize)>;
+
+/// Most ground points used by the joint ground fit (evenly strided).
+const MAX_GROUND_FIT_POINTS: usize = 20_000;
+
+/// Joint fit of the ground near the target: one slope common to all sensors and one height
+/// per sensor, `z = a (x - x0) + b (y - y0) + c_s`, least squares with two rounds of 3-sigma
+/// outlier rejection. Sensors see different strips of ground beside the target; a plane fitted
+/// to one sensor's strip and extrapolated to another's would be tilted by that strip's noise,
+/// while every strip at its own orientation adds to the common slope here. Returns the
+/// reference's plane (std of all points about their sensor's plane, at least `floor`) and per
+/// sensor `(c_s - c_ref, points)` (`None` without ground). `grounds[j]` belongs to `views[j]`.
+fn joint_ground(
+    views: &[SensorView],
+    grounds: &[Vec<Vector3<f64>>],
+    n_sensors: usize,
+    reference: usize,
+    floor: f64,
+) -> Option<(GroundPlane, Vec<GroundOffset>)> {
+    let total: usize = grounds.iter().filter(|g| g.len() >= MIN_GROUND_POINTS).map(Vec::len).sum();
+    let stride = total.div_ceil(MAX_GROUND_FIT_POINTS).max(1);
+    let mut pts: Vec<(usize, Vector3<f64>)> = Vec::new();
+    for (v, g) in views.iter().zip(grounds) {
+        if g.len() >= MIN_GROUND_POINTS {
+            pts.extend(g.iter().step_by(stride).map(|p| (v.sensor, *p)));
+        }
+    }
+    let mut count = vec![0usize; n_sensors];
+    for (s, _) in &pts {
+        count[*s] += 1;
+    }
+    if count.get(reference).copied().unwrap_or(0) < MIN_GROUND_POINTS {
+        return None;
+    }
+    let c0 = pts.iter().map(|(_, p)| p).sum::<Vector3<f64>>() / pts.len() as f64;
+    let dim = 2 + n_sensors;
+    let mut keep = vec![true; pts.len()];
+    let mut sol = DVector::zeros(dim);
+    let mut sigma = floor;
+    for round in 0..3 {
+        let mut a = DMatrix::<f64>::zeros(dim, dim);
+        let mut b = DVector::<f64>::zeros(dim);
+        for ((s, p), k) in pts.iter().zip(&keep) {
+            if !k {
+                continue;
+            }
+            let mut row = DVector::zeros(dim);
+            row[0] = p.x - c0.x;
+            row[1] = p.y - c0.y;
+            row[2 + s] = 1.0;
+            a += &row * row.transpose();
+            b += &row * p.z;
+        }
+        for s in 0..n_sensors {
+            if a[(2 + s, 2 + s)] == 0.0 {
+                a[(2 + s, 2 + s)] = 1.0;
+            }
+        }
+        sol = a.cholesky()?.solve(&b);
+        let res: Vec<f64> =
+            pts.iter().map(|(s, p)| (p.z - sol[0] * (p.x - c0.x) - sol[1] * (p.y - c0.y) - sol[2 + s]).abs()).collect();
+        let kept: Vec<f64> = res.iter().zip(&keep).filter(|(_, k)| **k).map(|(r, _)| *r).collect();
+        sigma = (1.4826 * crate::mathx::median(&kept)).max(floor);
+        if round < 2 {
+            for (k, r) in keep.iter_mut().zip(&res) {
+                *k = *r <= 3.0 * sigma.max(1e-3);
+            }
+        }
+    }
+    let n = Vector3::new(-sol[0], -sol[1], 1.0).normalize();
+    // Reference plane through (x0, y0, c_ref).
+    let on = Vector3::new(c0.x, c0.y, sol[2 + reference]);
+    let plane = GroundPlane { n, d: n.dot(&on), sigma };
+    let offsets = (0..n_sensors)
+        .map(|s| (count[s] >= MIN_GROUND_POINTS).then(|| ((sol[2 + s] - sol[2 + reference]) * n.z, count[s])))
+        .collect();
+    Some((plane, offsets))
+}
+
+/// Per sensor, the height of its ground near the target above the reference sensor's (joint
+/// fit, [`joint_ground`]) and the number of ground points (`None`: no ground, or no reference
+/// ground; the reference's own entry is 0). With every sensor placed right they agree to the
+/// ground roughness; a sensor placed too high by `dz` shows `dz` (the target seen from one side
+/// fixes a sensor's height only through its grazing top faces).
+pub(crate) fn ground_offsets(views: &[SensorView], n_sensors: usize, reference: usize) -> Vec<GroundOffset> {
+    let grounds: Vec<Vec<Vector3<f64>>> = views.iter().map(|v| v.ground_pts.clone()).collect();
+    joint_ground(views, &grounds, n_sensors, reference, 0.0).map_or_else(|| vec![None; n_sensors], |(_, o)| o)
+}
+
+/// Per sensor, the angle between the least-squares plane of its ground points (all its views)
+/// and the reference sensor's (rad; `None` without ground). A flat ground patch seen by sensors
+/// placed right gives the same plane; a sensor whose tilt error is hidden by a height error
+/// (both move its view of a distant target the same way) shows the tilt here.
+pub(crate) fn ground_tilts(views: &[SensorView], n_sensors: usize, reference: usize) -> Vec<Option<f64>> {
+    let normal = |s: usize| -> Option<Vector3<f64>> {
+        let pts: Vec<Vector3<f64>> = views
+            .iter()
+            .filter(|v| v.sensor == s && v.ground_pts.len() >= MIN_GROUND_POINTS)
+            .flat_map(|v| v.ground_pts.iter().copied())
+            .collect();
+        if pts.len() < 2 * MIN_GROUND_POINTS {
+            return None;
+        }
+        let (_, n, _) = crate::mathx::local_plane(&pts)?;
+        Some(if n.z < 0.0 { -n } else { n })
+    };
+    let Some(nr) = normal(reference) else { return vec![None; n_sensors] };
+    (0..n_sensors).map(|s| normal(s).map(|n| n.dot(&nr).clamp(-1.0, 1.0).acos())).collect()
 }

@@ -104,6 +104,9 @@ pub struct SolveOutput {
     pub converged: bool,
     /// Lever used to scale rotations (m).
     pub lever_m: f64,
+    /// Factor applied to the covariance for correlated consecutive views
+    /// ([`correlation_inflation`]).
+    pub covariance_inflation: f64,
 }
 
 struct Problem<'a> {
@@ -490,7 +493,12 @@ pub fn solve_two_stage(
     }
     let dof = (npairs * RES_PER_VIEW as f64 - basis.ncols() as f64).max(1.0);
     // Pair residuals share views: the naive covariance is too small by M/2 (see crate docs).
-    let scale = wrss / dof * m as f64 / 2.0;
+    // Consecutive views of a sensor see the same surfaces from nearly the same place and share
+    // the smoothed pose error, so their residuals are correlated: with lag-1 correlation rho the
+    // M views carry the information of M (1 - rho) / (1 + rho) independent ones (AR(1) effective
+    // sample size), and the covariance grows by the inverse of that factor.
+    let inflation = correlation_inflation(views, &y);
+    let scale = wrss / dof * m as f64 / 2.0 * inflation;
     let hr = basis.transpose() * &h * &basis;
     let cov_x = match hr.clone().try_inverse() {
         Some(inv) => &basis * inv * basis.transpose() * scale,
@@ -573,5 +581,69 @@ pub fn solve_two_stage(
         iterations: [st1.iterations, st2.iterations],
         converged: st1.converged && st2.converged,
         lever_m: lever,
+        covariance_inflation: inflation,
     })
+}
+
+/// Largest lag-1 correlation used by [`correlation_inflation`] (caps the factor at 19).
+const MAX_LAG1_CORRELATION: f64 = 0.9;
+
+/// `(1 + rho) / (1 - rho)` for the pooled lag-1 correlation `rho` (clamped to
+/// `[0, MAX_LAG1_CORRELATION]`) of the views' residual blocks about their mean, consecutive
+/// views of the same sensor (views are in time order within a sensor).
+pub fn correlation_inflation(views: &[ViewInput], y: &DMatrix<f64>) -> f64 {
+    let m = y.nrows();
+    if m < 3 {
+        return 1.0;
+    }
+    let mean = y.row_mean();
+    let (mut num, mut den) = (0.0, 0.0);
+    for j in 0..m {
+        let ej = y.row(j) - &mean;
+        den += ej.norm_squared();
+        if j + 1 < m && views[j + 1].sensor == views[j].sensor {
+            num += ej.dot(&(y.row(j + 1) - &mean));
+        }
+    }
+    if den <= 0.0 {
+        return 1.0;
+    }
+    let rho = (num / den).clamp(0.0, MAX_LAG1_CORRELATION);
+    (1.0 + rho) / (1.0 - rho)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// The covariance inflation recovers the AR(1) factor of correlated view residuals and
+    /// stays near 1 for independent ones.
+    #[test]
+    fn correlation_inflation_matches_ar1() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let v =
+            ViewInput { sensor: 0, world_from_vehicle: Isometry3::identity(), model_from_world: Isometry3::identity() };
+        // Two sensors, 200 views each, residual blocks AR(1) in time within a sensor.
+        let mut views = vec![v; 400];
+        for w in &mut views[200..] {
+            w.sensor = 1;
+        }
+        for (rho, want) in [(0.0, 1.0), (0.6, 4.0)] {
+            let mut y = DMatrix::zeros(400, RES_PER_VIEW);
+            for j in 0..400 {
+                for c in 0..RES_PER_VIEW {
+                    let e: f64 = StandardNormal.sample(&mut rng);
+                    let prev = if j % 200 == 0 { e / (1.0f64 - rho * rho).sqrt() } else { y[(j - 1, c)] };
+                    y[(j, c)] = if j % 200 == 0 { prev } else { rho * prev + e };
+                }
+            }
+            let f = correlation_inflation(&views, &y);
+            // 400 x 24 samples: the lag-1 estimate has std ~ 1/sqrt(9600) = 0.01, i.e. about
+            // 0.05 on the factor at rho = 0.6; 15 % is a loose bound.
+            assert!((f - want).abs() < 0.15 * want, "rho {rho}: factor {f}, want {want}");
+        }
+    }
 }

@@ -2,17 +2,19 @@
 #![allow(clippy::unwrap_used, clippy::needless_range_loop)] // test helpers outside #[test] fns
 mod common;
 
+use calib_multilidar::testing::PoseSource;
 use calib_multilidar::{Calibrator, Config, Report, TargetRegion};
 use calib_synth::multilidar::{Scenario, generate};
 
 fn run(sc: &Scenario, seed: u64) -> (Report, calib_synth::multilidar::Data) {
-    run_with(sc, seed, |o| vec![o])
+    run_with(sc, seed, PoseSource::PoseAndImu, |o| vec![o])
 }
 
 /// Runs the calibrator; `edit` may drop, change or add observations (bad-input tests).
 fn run_with(
     sc: &Scenario,
     seed: u64,
+    source: PoseSource,
     mut edit: impl FnMut(calib_multilidar::Observation) -> Vec<calib_multilidar::Observation>,
 ) -> (Report, calib_synth::multilidar::Data) {
     let data = generate(sc, seed);
@@ -22,7 +24,7 @@ fn run_with(
         ..Config::default()
     };
     let mut cal = Calibrator::new(cfg).unwrap();
-    for o in common::observations(sc, &data).into_iter().flat_map(&mut edit) {
+    for o in calib_multilidar::testing::observations_with(sc, &data, source).into_iter().flat_map(&mut edit) {
         // The simulator casts rays only near the target, so sweeps without it are empty; the
         // bad-input test checks the other refusals through the counts.
         let _ = cal.push(o);
@@ -77,12 +79,33 @@ fn check_uturn(rep: &Report, data: &calib_synth::multilidar::Data) {
 }
 
 /// U-turn, 2 cm range noise, initial errors up to 3 deg / 20 cm per axis, two sensors whose
-/// fields of view never overlap (front and rear, 120 deg each).
+/// fields of view never overlap (front and rear, 120 deg each). The pose source is GNSS
+/// (NavSatFix-like position fixes, 1 cm) and the IMU yaw rate: the filter has no heading
+/// measurement and must infer it from the track.
 #[test]
-fn u_turn_two_sensors() {
+fn u_turn_two_sensors_gnss_pose_source() {
     let sc = Scenario::u_turn(false);
-    let (rep, data) = run(&sc, 11);
+    let (rep, data) = run_with(&sc, 15, PoseSource::GnssAndImu, |o| vec![o]);
     check_uturn(&rep, &data);
+}
+
+/// S-curve (two 60 degree arcs): 120 degrees of heading change in two directions determine
+/// every sensor-to-vehicle rotation; the front LiDAR sees the target in only ~15 sweeps, so the
+/// sensor-to-sensor translation is looser than on the U-turn (0.02-0.05 m over seeds 15-16 in
+/// `examples/seed_sweep.rs`): bounded at 6 cm, rotations at the U-turn's 0.3 deg.
+#[test]
+fn s_curve_two_sensors() {
+    let sc = Scenario::s_curve(false);
+    let (rep, data) = run(&sc, 15);
+    let obs = &rep.estimate.observability;
+    assert!(obs.sensor_to_vehicle[3..].iter().all(|&b| b), "{:?}", obs.held_at_prior);
+    let est = &rep.estimate.vehicle_from_lidar;
+    let (r, t) = common::s2s_err(est, &data.true_vehicle_from_lidar, 1);
+    assert!(r < 0.3 && t < 6.0, "S2S {r} deg {t} cm");
+    for s in 0..2 {
+        let r = est[s].rotation.angle_to(&data.true_vehicle_from_lidar[s].rotation).to_degrees();
+        assert!(r < 0.3, "S2V rotation sensor {s}: {r} deg");
+    }
 }
 
 /// The same with three sensors (front, rear, left), none overlapping another.
@@ -135,7 +158,7 @@ fn bad_input_is_counted_and_reported() {
     let mut nan_sweeps = 0usize;
     let mut jumps = 0usize;
     let mut last_sweep: Option<Observation> = None;
-    let (rep, data) = run_with(&sc, 14, |o| match o {
+    let (rep, data) = run_with(&sc, 14, PoseSource::PoseAndImu, |o| match o {
         // Sensor 2 never sees the target.
         Observation::Sweep(s) if s.sensor == 2 => vec![Observation::Sweep(calib_multilidar::Sweep {
             points: vec![nalgebra::Vector3::new(1.0, 0.0, 0.0); 20],
