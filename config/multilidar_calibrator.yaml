@@ -24,6 +24,8 @@ multilidar_calibrator:
     ready_min_heading_change_deg: 90.0
     ready_min_sweeps_in_view: 10
     max_sweeps_per_sensor: 60
+    min_target_sweeps_per_sensor: 5     # fewer usable target sweeps: held at the guess, with a warning
+    ground_points_per_target_point: 1.0 # ground near the target, fixes height and tilt per view
     max_points_per_sweep: 800
     static_max_sweeps_per_sensor: 3
     min_range_m: 0.5

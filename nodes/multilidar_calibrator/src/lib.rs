@@ -116,6 +116,14 @@ pub fn spec() -> NodeSpec {
                 .unit("sweeps")
                 .range(2.0, 1e5)
                 .describe("most target sweeps per sensor used by the registration (evenly spaced)"),
+            ParamSpec::int("min_target_sweeps_per_sensor", 5)
+                .unit("sweeps")
+                .range(1.0, 1e5)
+                .describe("a LiDAR with fewer usable target sweeps is held at its initial guess, with a warning"),
+            ParamSpec::double("ground_points_per_target_point", 1.0)
+                .unit("1")
+                .range(0.0, 100.0)
+                .describe("ground points near the target kept per target point (fix each view's height and tilt)"),
             ParamSpec::int("max_points_per_sweep", 800)
                 .unit("points")
                 .range(10.0, 1e7)
@@ -288,6 +296,11 @@ fn settings(p: &Params) -> anyhow::Result<(Settings, Vec<Sensor>)> {
         ready_min_heading_change_rad: p.f64("ready_min_heading_change_deg").to_radians(),
         ready_min_sweeps_in_view: p.i64("ready_min_sweeps_in_view") as usize,
         seed: p.i64("seed") as u64,
+        min_target_sweeps_per_sensor: p.i64("min_target_sweeps_per_sensor") as usize,
+        extract: ml::extract::ExtractConfig {
+            ground_points_per_target_point: p.f64("ground_points_per_target_point"),
+            ..ml::Config::default().extract
+        },
         ..ml::Config::default()
     };
     let min_range_m = p.f64("min_range_m");
