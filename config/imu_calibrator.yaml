@@ -48,6 +48,11 @@ imu_calibrator:
     joint_lm: true
     outlier_probability: 1.0e-4
     max_outliers: 3
+    # a pause longer than this (s) in either stream is counted; a stream ending earlier is "stopped"
+    max_stream_gap_s: 1.0
+    # magnetometer ellipsoid also from every sample between the static sets (own direction each)
+    mag_free_samples: true
+    max_free_mag_samples: 20000
     # outputs
     publish_corrected: true
     write_report_png: true

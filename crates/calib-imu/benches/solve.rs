@@ -1,5 +1,7 @@
-//! Full solve for M = 24 and M = 96 reduced sets (n = 100), and static-set detection +
-//! reduction of 10^6 raw samples (accelerometer + magnetometer at 100 Hz each).
+//! Full solve for M = 24 and M = 96 reduced sets (n = 100); a full solve from a streamed
+//! recording (24 holds, 100 Hz, detection + every magnetometer sample as a free sample); and
+//! static-set detection + reduction of 10^6 raw samples (accelerometer + magnetometer at
+//! 100 Hz each). `cargo bench -p calib-imu`
 use calib_imu::{Calibrator, Config, DetectionConfig, Observation, SetStats, TimedVector, detect_sets};
 use calib_synth::imu::{ImuScenario, generate_recording, generate_sets};
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -26,6 +28,26 @@ fn bench_solve(c: &mut Criterion) {
         }
         c.bench_function(&format!("solve_m{m}_n100"), |b| b.iter(|| black_box(cal.solve())));
     }
+}
+
+/// Solve from raw samples: detection, reduction and the fit with the free magnetometer samples
+/// (about 2300 between the holds plus those inside them).
+fn bench_solve_recording(c: &mut Criterion) {
+    let rec = generate_recording(&ImuScenario::benign(24, 300), 4);
+    let mut cal = Calibrator::new(Config::default()).unwrap_or_else(|_| unreachable!());
+    let mut obs: Vec<Observation> = rec
+        .accel
+        .iter()
+        .map(|&(t, v)| Observation::accel(t, v))
+        .chain(rec.mag.iter().map(|&(t, v)| Observation::mag(t, v)))
+        .collect();
+    obs.sort_by(|a, b| a.sample.t_s.total_cmp(&b.sample.t_s));
+    for o in obs {
+        let _ = cal.push(o);
+    }
+    let rep = cal.solve().unwrap_or_else(|_| unreachable!());
+    eprintln!("recording bench: {} sets, {} free magnetometer samples", rep.sets_used, rep.free_mag_samples);
+    c.bench_function("solve_recording_24_holds_free_mag", |b| b.iter(|| black_box(cal.solve())));
 }
 
 fn bench_reduce(c: &mut Criterion) {
@@ -86,5 +108,17 @@ fn bench_live(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_solve, bench_reduce, bench_live);
+fn config() -> Criterion {
+    // a shared 2-core machine: short runs, enough samples for a stable median
+    Criterion::default()
+        .sample_size(20)
+        .measurement_time(std::time::Duration::from_secs(3))
+        .warm_up_time(std::time::Duration::from_secs(1))
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = bench_solve, bench_solve_recording, bench_reduce, bench_live
+}
 criterion_main!(benches);

@@ -54,7 +54,7 @@ use calib_core::geodesic::CoverageMask;
 use calib_core::lm::Termination as LmTermination;
 use calib_core::stats;
 use detect::Scanner;
-use model::{Fit, Options, WorkSet, field_dir};
+use model::{Fit, FreeMag, Options, WorkSet, field_dir};
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen, UnitQuaternion, Vector3};
 
 /// Standard gravity (m/s^2).
@@ -159,6 +159,10 @@ pub struct SampleCounts {
     pub out_of_order: usize,
     /// Rejected: duplicated timestamp.
     pub duplicate: usize,
+    /// Pauses longer than [`Config::max_stream_gap_s`] in the accelerometer stream.
+    pub accel_gaps: usize,
+    /// Same for the magnetometer stream.
+    pub mag_gaps: usize,
 }
 
 impl SampleCounts {
@@ -225,6 +229,17 @@ pub struct Config {
     pub outlier_probability: f64,
     /// At most this many sets removed as outliers.
     pub max_outliers: usize,
+    /// Also fit the magnetometer ellipsoid to every accepted magnetometer sample outside the
+    /// static sets, each with its own unknown direction ("free" samples; the alignment and the
+    /// dip still come from the static sets only). Hand-rotated recordings hold most of their
+    /// field directions between the poses.
+    pub mag_free_samples: bool,
+    /// At most this many free samples enter the fit (evenly subsampled beyond, each kept one
+    /// weighted by the stride): bounds the solve time of long recordings.
+    pub max_free_mag_samples: usize,
+    /// A pause longer than this in the accelerometer or magnetometer stream is counted and
+    /// reported, and a stream that ends this much before the other is reported as stopped (s).
+    pub max_stream_gap_s: f64,
 }
 
 impl Default for Config {
@@ -251,6 +266,9 @@ impl Default for Config {
             refine: true,
             outlier_probability: 1e-4,
             max_outliers: 3,
+            mag_free_samples: true,
+            max_free_mag_samples: 20_000,
+            max_stream_gap_s: 1.0,
         }
     }
 }
@@ -306,6 +324,8 @@ impl Config {
             check("trusted_accel.bias (norm)", t.bias.norm(), true, "finite")?;
         }
         check("max_sweeps", self.max_sweeps as f64, self.max_sweeps >= 1, ">= 1")?;
+        check("max_stream_gap_s", self.max_stream_gap_s, self.max_stream_gap_s > 0.0, "> 0")?;
+        check("max_free_mag_samples", self.max_free_mag_samples as f64, self.max_free_mag_samples >= 1, ">= 1")?;
         check("sweep_rel_tol", self.sweep_rel_tol, self.sweep_rel_tol >= 0.0, ">= 0")?;
         check(
             "outlier_probability",
@@ -361,6 +381,22 @@ pub enum Refusal {
         /// wanted
         wanted: usize,
     },
+    /// Not ready only: one sensor stopped publishing while the other goes on.
+    SensorStopped {
+        /// the silent sensor
+        sensor: Sensor,
+        /// time between its last sample and the other sensor's last sample (s)
+        silent_s: f64,
+    },
+    /// Not ready only: a sensor paused (poses held during the pauses are lost).
+    SensorGaps {
+        /// the sensor
+        sensor: Sensor,
+        /// pauses longer than [`Config::max_stream_gap_s`]
+        gaps: usize,
+        /// the longest (s)
+        longest_s: f64,
+    },
     /// Not ready only: gravity directions cover too few grid cells.
     LowGravityCoverage {
         /// cells covered
@@ -375,7 +411,13 @@ pub enum Refusal {
 impl Refusal {
     /// True if [`Calibrator::solve`] refuses because of it (the others only delay "ready").
     pub fn blocks_solve(&self) -> bool {
-        !matches!(self, Refusal::FewerSetsThanReady { .. } | Refusal::LowGravityCoverage { .. })
+        !matches!(
+            self,
+            Refusal::FewerSetsThanReady { .. }
+                | Refusal::LowGravityCoverage { .. }
+                | Refusal::SensorStopped { .. }
+                | Refusal::SensorGaps { .. }
+        )
     }
 }
 
@@ -414,12 +456,35 @@ impl std::fmt::Display for Refusal {
             Refusal::FewerSetsThanReady { found, wanted } => {
                 write!(f, "only {found} static sets (want >= {wanted} generic orientations)")
             }
+            Refusal::SensorStopped { sensor, silent_s } => write!(
+                f,
+                "{} stopped publishing: no sample in the last {silent_s:.1} s of {} data",
+                sensor_name(*sensor),
+                sensor_name(other(*sensor))
+            ),
+            Refusal::SensorGaps { sensor, gaps, longest_s } => write!(
+                f,
+                "{} paused {gaps} times (longest {longest_s:.1} s): poses held during the pauses are lost",
+                sensor_name(*sensor)
+            ),
             Refusal::LowGravityCoverage { cells, wanted, total } => write!(
                 f,
                 "gravity directions cover {cells} of {total} cells (want >= {wanted}): spread the poses over the sphere"
             ),
         }
     }
+}
+
+fn sensor_name(s: Sensor) -> &'static str {
+    match s {
+        Sensor::Accel => "accelerometer",
+        Sensor::Mag => "magnetometer",
+        Sensor::Gyro => "gyroscope",
+    }
+}
+
+fn other(s: Sensor) -> Sensor {
+    if s == Sensor::Mag { Sensor::Accel } else { Sensor::Mag }
 }
 
 /// Coverage and readiness (ArduPilot compass-calibrator style).
@@ -447,6 +512,9 @@ pub struct Progress {
     pub ready: bool,
     /// What is missing (empty when ready), most important first.
     pub reasons: Vec<Refusal>,
+    /// Pauses and stops of the streams ([`Refusal::SensorGaps`], [`Refusal::SensorStopped`]):
+    /// reported, never blocking (the sets already found stay good).
+    pub stream_warnings: Vec<Refusal>,
 }
 
 /// Standard deviations of the estimate (same units as the estimate).
@@ -610,6 +678,14 @@ pub struct Report {
     pub samples: SampleCounts,
     /// Non-blocking remarks (e.g. fewer sets than "ready").
     pub warnings: Vec<Refusal>,
+    /// Magnetometer samples outside the static sets that entered the fit (after subsampling;
+    /// 0 when [`Config::mag_free_samples`] is off or samples were given as sets).
+    pub free_mag_samples: usize,
+    /// Variance of the free samples' residuals relative to the static noise (>= 1): how far
+    /// the moving readings are from the fitted ellipsoid beyond sensor noise.
+    pub free_mag_variance_factor: f64,
+    /// RMS of the free samples' residual norms (T).
+    pub free_mag_residual_rms_t: f64,
 }
 
 /// Accumulates samples; see the crate docs.
@@ -623,6 +699,8 @@ pub struct Calibrator {
     counts: SampleCounts,
     /// detector state over the stored samples (advanced on every accepted sample)
     scanner: Scanner,
+    /// longest pause of the accelerometer / magnetometer stream (s)
+    longest_gap_s: [f64; 2],
 }
 
 struct Geometry {
@@ -744,6 +822,9 @@ fn readiness_warnings(cfg: &Config, n_sets: usize, g: &Geometry) -> Vec<Refusal>
     r
 }
 
+/// A free magnetometer reading (T) and the index of the used set holding it, if any.
+type FreeReading = (Vector3<f64>, Option<usize>);
+
 /// Output of one fit on a fixed list of sets (physical units).
 struct PhysFit {
     estimate: Estimate,
@@ -752,6 +833,8 @@ struct PhysFit {
     residuals: Vec<SetResidual>,
     fit: Fit,
     ll_offset: f64,
+    free_rms: f64,
+    free_n: usize,
 }
 
 fn median_norm(v: impl Iterator<Item = f64>) -> f64 {
@@ -759,7 +842,7 @@ fn median_norm(v: impl Iterator<Item = f64>) -> f64 {
     stats::median(&all).unwrap_or(1.0)
 }
 
-fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
+fn fit_sets(cfg: &Config, sets: &[SetStats], free_raw: &[FreeReading], free_count: f64) -> Option<PhysFit> {
     let s_a = median_norm(sets.iter().map(|s| s.accel_mean.norm()));
     let s_m = median_norm(sets.iter().map(|s| s.mag_mean.norm()));
     if !(s_a > 0.0 && s_m > 0.0) {
@@ -772,10 +855,13 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
             ya: s.accel_mean / s_a,
             sa: s.accel_scatter / (s_a * s_a),
             nm: s.mag_n as f64,
+            nme: s.mag_n as f64,
             ym: s.mag_mean / s_m,
             sm: s.mag_scatter / (s_m * s_m),
         })
         .collect();
+    let free: Vec<FreeMag> =
+        free_raw.iter().map(|(y, set)| FreeMag { y: y / s_m, count: free_count, set: *set, w: free_count }).collect();
     let opts = Options {
         fixed_dip: cfg.fixed_dip_rad,
         trusted_accel: cfg.trusted_accel.as_ref().map(|t| (t.gain / s_a, t.bias / s_a)),
@@ -785,8 +871,8 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
         joint_lm: cfg.joint_lm,
         refine: cfg.refine,
     };
-    let (p0, ca0, cm0) = model::initialise(&work, &opts)?;
-    let fit = model::refine(&work, p0, ca0, cm0, &opts);
+    let (p0, ca0, cm0) = model::initialise(&work, &free, &opts)?;
+    let fit = model::refine(&work, &free, p0, ca0, cm0, &opts);
     let p = &fit.params;
     if !(p.ka.iter().chain(p.km.iter()).all(|v| v.is_finite()) && p.dip.is_finite()) {
         return None;
@@ -874,7 +960,11 @@ fn fit_sets(cfg: &Config, sets: &[SetStats]) -> Option<PhysFit> {
         }
         None => (None, None),
     };
-    Some(PhysFit { estimate, std, covariance, residuals, fit, ll_offset })
+    let free_rms = {
+        let r: Vec<f64> = free.iter().zip(&p.us).map(|(f, u)| (f.y - (p.km * u + p.bm)).norm() * s_m).collect();
+        stats::rms(&r).unwrap_or(0.0)
+    };
+    Some(PhysFit { estimate, std, covariance, residuals, fit, ll_offset, free_rms, free_n: free.len() })
 }
 
 impl Calibrator {
@@ -889,6 +979,7 @@ impl Calibrator {
             pushed_sets: Vec::new(),
             counts: SampleCounts::default(),
             scanner: Scanner::default(),
+            longest_gap_s: [0.0; 2],
         })
     }
 
@@ -932,6 +1023,18 @@ impl Calibrator {
                 Err(Rejected { sensor: obs.sensor, reason })
             }
             None => {
+                let gap = stream.last().map_or(0.0, |l| s.t_s - l.t_s);
+                if gap > self.cfg.max_stream_gap_s {
+                    match obs.sensor {
+                        Sensor::Accel => c.accel_gaps += 1,
+                        Sensor::Mag => c.mag_gaps += 1,
+                        Sensor::Gyro => {}
+                    }
+                    let k = usize::from(obs.sensor == Sensor::Mag);
+                    if obs.sensor != Sensor::Gyro {
+                        self.longest_gap_s[k] = self.longest_gap_s[k].max(gap);
+                    }
+                }
                 stream.push(s);
                 match obs.sensor {
                     Sensor::Accel => c.accel += 1,
@@ -975,6 +1078,56 @@ impl Calibrator {
         c
     }
 
+    /// Free magnetometer samples (working units not applied): every accepted sample outside
+    /// the `removed` intervals (outlier sets), with the index into `used` of the set holding
+    /// it, evenly subsampled to at most [`Config::max_free_mag_samples`], and the count each
+    /// stands for.
+    fn free_mag(&self, used: &[(usize, SetStats)], removed: &[(f64, f64)]) -> (Vec<FreeReading>, f64) {
+        if !self.cfg.mag_free_samples {
+            return (Vec::new(), 1.0);
+        }
+        let inside = |t: f64, iv: &[(f64, f64, usize)]| iv.iter().find(|(a, b, _)| *a <= t && t <= *b).map(|x| x.2);
+        let mut iv: Vec<(f64, f64, usize)> = used
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, s))| s.t_start_s.is_finite())
+            .map(|(k, (_, s))| (s.t_start_s, s.t_end_s, k))
+            .collect();
+        iv.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let rem: Vec<(f64, f64, usize)> = removed.iter().map(|&(a, b)| (a, b, 0)).collect();
+        let n = self.mag.len();
+        let stride = n.div_ceil(self.cfg.max_free_mag_samples).max(1);
+        // sets are few: a linear scan per kept sample is cheap next to the solve
+        let out = self
+            .mag
+            .iter()
+            .step_by(stride)
+            .filter(|s| inside(s.t_s, &rem).is_none())
+            .map(|s| (s.v, inside(s.t_s, &iv)))
+            .collect();
+        (out, stride as f64)
+    }
+
+    /// Pauses and stops of the two streams (non-blocking remarks).
+    fn stream_warnings(&self) -> Vec<Refusal> {
+        let mut r = Vec::new();
+        let c = &self.counts;
+        for (k, (sensor, gaps)) in [(Sensor::Accel, c.accel_gaps), (Sensor::Mag, c.mag_gaps)].into_iter().enumerate() {
+            if gaps > 0 {
+                r.push(Refusal::SensorGaps { sensor, gaps, longest_s: self.longest_gap_s[k] });
+            }
+        }
+        if let (Some(a), Some(m)) = (self.accel.last(), self.mag.last()) {
+            let d = a.t_s - m.t_s;
+            if d > self.cfg.max_stream_gap_s {
+                r.push(Refusal::SensorStopped { sensor: Sensor::Mag, silent_s: d });
+            } else if -d > self.cfg.max_stream_gap_s {
+                r.push(Refusal::SensorStopped { sensor: Sensor::Accel, silent_s: -d });
+            }
+        }
+        r
+    }
+
     /// Coverage and readiness. The detector runs incrementally in [`Calibrator::push`], so this
     /// costs O(sets + samples of the open window), cheap enough to call per message.
     pub fn progress(&self) -> Progress {
@@ -996,6 +1149,7 @@ impl Calibrator {
             field_spread_deg: g.field_spread_deg,
             ready: reasons.is_empty(),
             reasons,
+            stream_warnings: self.stream_warnings(),
         }
     }
 
@@ -1033,6 +1187,9 @@ impl Calibrator {
             lm_termination: None,
             samples: self.counts,
             warnings: Vec::new(),
+            free_mag_samples: 0,
+            free_mag_variance_factor: 1.0,
+            free_mag_residual_rms_t: 0.0,
         };
         let finish = |mut report: Report, records: Vec<SetRecord>| {
             report.sets_rejected = records.iter().filter(|r| r.status.is_err()).count();
@@ -1043,12 +1200,15 @@ impl Calibrator {
         let g = geometry(&sets_only(&used), self.cfg.coverage_level);
         report.refusals = blocking_refusals(&self.cfg, used.len(), &g);
         report.warnings = readiness_warnings(&self.cfg, used.len(), &g);
+        report.warnings.extend(self.stream_warnings());
         if !report.refusals.is_empty() {
             return Ok(finish(report, records));
         }
+        let mut removed: Vec<(f64, f64)> = Vec::new();
         let mut outliers = 0;
         let pf = loop {
-            let Some(pf) = fit_sets(&self.cfg, &sets_only(&used)) else {
+            let (free, free_count) = self.free_mag(&used, &removed);
+            let Some(pf) = fit_sets(&self.cfg, &sets_only(&used), &free, free_count) else {
                 report.refusals.push(Refusal::InitialisationFailed);
                 return Ok(finish(report, records));
             };
@@ -1058,7 +1218,13 @@ impl Calibrator {
             let worst = chi.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).map(|(i, c)| (i, *c));
             match worst {
                 Some((i, c)) if c > threshold && outliers < self.cfg.max_outliers && used.len() > self.cfg.min_sets => {
-                    let (rec, _) = used.remove(i);
+                    let (rec, set) = used.remove(i);
+                    // the whole still segment and a window either side: the disturbance that
+                    // made the set an outlier is there too, not only in the trimmed interval
+                    let (r, w) = (&records[rec], self.cfg.detection.window_s);
+                    let (a, b) =
+                        if r.t_start_s.is_finite() { (r.t_start_s, r.t_end_s) } else { (set.t_start_s, set.t_end_s) };
+                    removed.push((a - w, b + w));
                     records[rec].status = Err(SetRejection::Outlier { chi2: c, threshold });
                     outliers += 1;
                 }
@@ -1084,6 +1250,9 @@ impl Calibrator {
             Some(if pf.fit.sweeps_converged { Termination::Converged } else { Termination::MaxSweeps });
         report.lm_termination = pf.fit.lm_termination;
         report.sets_used = m;
+        report.free_mag_samples = pf.free_n;
+        report.free_mag_variance_factor = pf.fit.free_kappa;
+        report.free_mag_residual_rms_t = pf.free_rms;
         report.set_residuals = pf.residuals;
         report.covariance = pf.covariance;
         report.std = pf.std;

@@ -5,7 +5,9 @@
 //! physical unit (tesla readings are ~5e-5). [`crate::Calibrator`] converts back.
 use calib_core::lm::{self, LeastSquaresProblem};
 use calib_core::so3;
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Rotation3, SMatrix, SVector, SymmetricEigen, Vector3, Vector4};
+use nalgebra::{
+    DMatrix, DVector, Matrix2, Matrix3, Matrix4, Rotation3, SMatrix, SVector, SymmetricEigen, Vector2, Vector3, Vector4,
+};
 
 /// Reference gravity direction in the Earth frame (gauge, spec C.2).
 pub(crate) const G_EARTH: Vector3<f64> = Vector3::new(0.0, 0.0, 1.0);
@@ -29,9 +31,33 @@ pub(crate) struct WorkSet {
     pub ya: Vector3<f64>,
     pub sa: Matrix3<f64>,
     pub nm: f64,
+    /// weight of the magnetometer mean residual: `nm` for exactly static sets, `1 / (1/nm +
+    /// tau)` when the set means carry a model error `tau Sigma_m` (set by the noise block)
+    pub nme: f64,
     pub ym: Vector3<f64>,
     pub sm: Matrix3<f64>,
 }
+
+/// One magnetometer sample whose direction is its own unknown ("free"; spec C.3 extended to
+/// moving data): `y = K_m u + b_m + e`, `|u| = 1`, `e ~ N(0, Sigma_f / w)`. It constrains the
+/// magnetometer ellipsoid (gains, soft and hard iron) but not the alignment or the dip, which
+/// only the static sets (paired with gravity) see. Samples between the sets count fully;
+/// samples inside a set give back the shape information its mean loses to the set's model
+/// error: weight `1 - nme / nm` of that set (0 for a truly static set, whose mean carries it).
+#[derive(Clone, Debug)]
+pub(crate) struct FreeMag {
+    /// reading (working units)
+    pub y: Vector3<f64>,
+    /// samples it stands for (1, or the stride when subsampled)
+    pub count: f64,
+    /// the set it lies in, if any
+    pub set: Option<usize>,
+    /// weight (set by the noise block)
+    pub w: f64,
+}
+
+/// Smallest weight of a free sample (keeps its 2x2 normal block invertible).
+const FREE_MIN_WEIGHT: f64 = 1e-9;
 
 /// Structure imposed on the noise covariances (spec C.6 proposal).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -69,6 +95,8 @@ pub(crate) struct Params {
     pub dip: f64,
     /// body_from_earth per set.
     pub rs: Vec<Rotation3<f64>>,
+    /// calibrated unit field direction of each free magnetometer sample
+    pub us: Vec<Vector3<f64>>,
 }
 
 /// Result of [`refine`].
@@ -87,6 +115,9 @@ pub(crate) struct Fit {
     /// Covariance of the tangent parameters (layout of [`Layout`]); `None` if singular.
     pub param_cov: Option<ParamCov>,
     pub layout: Layout,
+    /// Variance factor of the free magnetometer samples relative to `Sigma_m`,
+    /// `tr(Sigma_m^-1 Sigma_f) / 3` (1 without any).
+    pub free_kappa: f64,
 }
 
 /// Column layout of the tangent parameter vector.
@@ -100,11 +131,13 @@ pub(crate) struct Layout {
     pub dip: Option<usize>,
     /// offset of the first set rotation
     pub rot: usize,
+    /// offset of the first free-sample direction (2 tangent columns each)
+    pub free: usize,
     pub n: usize,
 }
 
 impl Layout {
-    pub fn new(opts: &Options, m: usize) -> Self {
+    pub fn new(opts: &Options, m: usize, n_free: usize) -> Self {
         let mut o = 0;
         let accel = if opts.trusted_accel.is_none() {
             o += 9;
@@ -121,7 +154,8 @@ impl Layout {
             None
         };
         let rot = o;
-        Self { accel, mag, dip, rot, n: rot + 3 * m }
+        let free = rot + 3 * m;
+        Self { accel, mag, dip, rot, free, n: free + 2 * n_free }
     }
     /// Number of global (non-orientation) parameters.
     pub fn globals(&self) -> usize {
@@ -246,17 +280,47 @@ fn project_so3(q: &Matrix3<f64>) -> Option<(Matrix3<f64>, f64)> {
     Some((u * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * vt, svd.singular_values.mean()))
 }
 
+/// Orthonormal basis (3x2) of the plane tangent to the unit sphere at `u`.
+pub(crate) fn tangent_basis(u: &Vector3<f64>) -> SMatrix<f64, 3, 2> {
+    let a = if u.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+    let e1 = u.cross(&a).normalize();
+    let e2 = u.cross(&e1);
+    SMatrix::<f64, 3, 2>::from_columns(&[e1, e2])
+}
+
+/// Retraction of a unit direction along a tangent step.
+fn retract_dir(u: &Vector3<f64>, d: &Vector2<f64>) -> Vector3<f64> {
+    (u + tangent_basis(u) * d).normalize()
+}
+
+/// Calibrated direction of a reading, or the previous one if the gain is singular.
+fn direction(km_inv: &Option<Matrix3<f64>>, bm: &Vector3<f64>, y: &Vector3<f64>) -> Vector3<f64> {
+    let v = km_inv.map(|k| k * (y - bm)).unwrap_or_else(Vector3::x);
+    if v.norm() > 0.0 { v.normalize() } else { Vector3::x() }
+}
+
+/// At most this many free samples feed the initial ellipsoid fit (its cost is linear).
+const INIT_FREE_MAX: usize = 4000;
+
 // ----------------------------------------------------------------------------- initialisation
 
 /// Initial parameters (spec C.4). `None` if the fits fail (degenerate data).
-pub(crate) fn initialise(sets: &[WorkSet], opts: &Options) -> Option<(Params, Matrix3<f64>, Matrix3<f64>)> {
+pub(crate) fn initialise(
+    sets: &[WorkSet],
+    free: &[FreeMag],
+    opts: &Options,
+) -> Option<(Params, Matrix3<f64>, Matrix3<f64>)> {
     let ya: Vec<Vector3<f64>> = sets.iter().map(|s| s.ya).collect();
     let ym: Vec<Vector3<f64>> = sets.iter().map(|s| s.ym).collect();
     let (ka, ba) = match &opts.trusted_accel {
         Some((k, b)) => (*k, *b),
         None => ellipsoid_fit(&ya)?,
     };
-    let (km0, bm) = ellipsoid_fit(&ym)?;
+    // the magnetometer ellipsoid from the set means and (a subsample of) the free samples
+    let stride = free.len().div_ceil(INIT_FREE_MAX).max(1);
+    let mut ye = ym.clone();
+    ye.extend(free.iter().step_by(stride).map(|f| f.y));
+    let (km0, bm) = ellipsoid_fit(&ye)?;
     let ka_inv = ka.try_inverse()?;
     let km0_inv = km0.try_inverse()?;
     let ua: Vec<Vector3<f64>> = ya.iter().map(|y| (ka_inv * (y - ba)).normalize()).collect();
@@ -294,7 +358,9 @@ pub(crate) fn initialise(sets: &[WorkSet], opts: &Options) -> Option<(Params, Ma
     let n = sets.len() as f64;
     let cov_a = sets.iter().fold(Matrix3::zeros(), |acc, s| acc + s.sa) / n;
     let cov_m = sets.iter().fold(Matrix3::zeros(), |acc, s| acc + s.sm) / n;
-    let p = Params { ka, ba, km, bm, dip, rs };
+    let km_inv = km.try_inverse();
+    let us = free.iter().map(|f| direction(&km_inv, &bm, &f.y)).collect();
+    let p = Params { ka, ba, km, bm, dip, rs, us };
     Some((p, cov_a, cov_m))
 }
 
@@ -308,7 +374,14 @@ fn log_det_and_inv(c: &Matrix3<f64>) -> Option<(f64, Matrix3<f64>)> {
 
 /// Full Gaussian log-likelihood of the reduced data (spec C.3), including the constant.
 /// `-inf` if a covariance is not positive definite.
-pub(crate) fn loglik(sets: &[WorkSet], p: &Params, cov_a: &Matrix3<f64>, cov_m: &Matrix3<f64>) -> f64 {
+pub(crate) fn loglik(
+    sets: &[WorkSet],
+    free: &[FreeMag],
+    p: &Params,
+    cov_a: &Matrix3<f64>,
+    cov_m: &Matrix3<f64>,
+    cov_f: &Matrix3<f64>,
+) -> f64 {
     let (Some((lda, wa)), Some((ldm, wm))) = (log_det_and_inv(cov_a), log_det_and_inv(cov_m)) else {
         return f64::NEG_INFINITY;
     };
@@ -319,7 +392,16 @@ pub(crate) fn loglik(sets: &[WorkSet], p: &Params, cov_a: &Matrix3<f64>, cov_m: 
         let ra = s.ya - (p.ka * (r * G_EARTH) + p.ba);
         let rm = s.ym - (p.km * (r * m) + p.bm);
         l -= 0.5 * s.na * (lda + (wa * s.sa).trace() + (ra.transpose() * wa * ra)[0] + 3.0 * ln2pi);
-        l -= 0.5 * s.nm * (ldm + (wm * s.sm).trace() + (rm.transpose() * wm * rm)[0] + 3.0 * ln2pi);
+        l -= 0.5 * (s.nm * (ldm + (wm * s.sm).trace() + 3.0 * ln2pi) + s.nme * (rm.transpose() * wm * rm)[0]);
+    }
+    if !free.is_empty() {
+        let Some((ldf, wf)) = log_det_and_inv(cov_f) else {
+            return f64::NEG_INFINITY;
+        };
+        for (f, u) in free.iter().zip(&p.us) {
+            let r = f.y - (p.km * u + p.bm);
+            l -= 0.5 * f.w * (ldf + (r.transpose() * wf * r)[0] + 3.0 * ln2pi);
+        }
     }
     l
 }
@@ -334,7 +416,7 @@ fn set_cost(
 ) -> f64 {
     let ra = s.ya - (p.ka * (r * G_EARTH) + p.ba);
     let rm = s.ym - (p.km * (r * m) + p.bm);
-    s.na * (ra.transpose() * wa * ra)[0] + s.nm * (rm.transpose() * wm * rm)[0]
+    s.na * (ra.transpose() * wa * ra)[0] + s.nme * (rm.transpose() * wm * rm)[0]
 }
 
 // ----------------------------------------------------------------------------- blocks
@@ -352,8 +434,8 @@ fn block_orientations(sets: &[WorkSet], p: &mut Params, wa: &Matrix3<f64>, wm: &
             // r(w) = y - K R Exp(w) v ~ r0 + K R [v]x w
             let ja = p.ka * r.matrix() * gx;
             let jm = p.km * r.matrix() * mx;
-            let h = ja.transpose() * wa * ja * s.na + jm.transpose() * wm * jm * s.nm;
-            let g = ja.transpose() * wa * ra * s.na + jm.transpose() * wm * rm * s.nm;
+            let h = ja.transpose() * wa * ja * s.na + jm.transpose() * wm * jm * s.nme;
+            let g = ja.transpose() * wa * ra * s.na + jm.transpose() * wm * rm * s.nme;
             let Some(ch) = h.cholesky() else { break };
             let mut w = -ch.solve(&g);
             // step halving keeps every block monotone in the likelihood
@@ -374,6 +456,40 @@ fn block_orientations(sets: &[WorkSet], p: &mut Params, wa: &Matrix3<f64>, wm: &
             }
         }
         p.rs[i] = r;
+    }
+}
+
+/// Each free sample's direction: Gauss-Newton on the sphere with step halving (monotone).
+fn block_free(free: &[FreeMag], p: &mut Params, wm: &Matrix3<f64>) {
+    let cost = |u: &Vector3<f64>, y: &Vector3<f64>| {
+        let r = y - (p.km * u + p.bm);
+        (r.transpose() * wm * r)[0]
+    };
+    for (f, u) in free.iter().zip(p.us.iter_mut()) {
+        let mut c = cost(u, &f.y);
+        for _ in 0..2 {
+            let r = f.y - (p.km * *u + p.bm);
+            let j = p.km * tangent_basis(u);
+            let h: Matrix2<f64> = j.transpose() * wm * j;
+            let g: Vector2<f64> = j.transpose() * wm * r;
+            let Some(ch) = h.cholesky() else { break };
+            let mut d = ch.solve(&g);
+            let mut accepted = false;
+            for _ in 0..6 {
+                let cand = retract_dir(u, &d);
+                let cc = cost(&cand, &f.y);
+                if cc <= c {
+                    *u = cand;
+                    c = cc;
+                    accepted = true;
+                    break;
+                }
+                d *= 0.5;
+            }
+            if !accepted {
+                break;
+            }
+        }
     }
 }
 
@@ -402,7 +518,10 @@ fn block_accel(sets: &[WorkSet], p: &mut Params, wa: &Matrix3<f64>) {
     }
 }
 
-fn block_mag(sets: &[WorkSet], p: &mut Params) {
+fn block_mag(sets: &[WorkSet], free: &[FreeMag], p: &mut Params, wm: &Matrix3<f64>, wf: &Matrix3<f64>) {
+    if !free.is_empty() {
+        return block_mag_gls(sets, free, p, wm, wf);
+    }
     // identical Sigma_m and regressors for all three rows: GLS = OLS (spec C.5.3)
     let m = field_dir(p.dip);
     let mut xtx = Matrix4::<f64>::zeros();
@@ -410,13 +529,44 @@ fn block_mag(sets: &[WorkSet], p: &mut Params) {
     for (s, r) in sets.iter().zip(&p.rs) {
         let z = r * m;
         let x = Vector4::new(z.x, z.y, z.z, 1.0);
-        xtx += x * x.transpose() * s.nm;
-        xty += x * s.ym.transpose() * s.nm;
+        xtx += x * x.transpose() * s.nme;
+        xty += x * s.ym.transpose() * s.nme;
     }
     if let Some(ch) = xtx.cholesky() {
         let b = ch.solve(&xty);
         p.km = b.fixed_view::<3, 3>(0, 0).transpose();
         p.bm = b.row(3).transpose();
+    }
+}
+
+/// The magnetometer block with two noise covariances (set means `Sigma_m / nme`, free samples
+/// `Sigma_f`): GLS on the 12 parameters `vec(K_m)` row-major, `b_m`.
+fn block_mag_gls(sets: &[WorkSet], free: &[FreeMag], p: &mut Params, wm: &Matrix3<f64>, wf: &Matrix3<f64>) {
+    let m = field_dir(p.dip);
+    let mut h = SMatrix::<f64, 12, 12>::zeros();
+    let mut g = SVector::<f64, 12>::zeros();
+    let mut add = |x: &Vector3<f64>, y: &Vector3<f64>, w: Matrix3<f64>| {
+        let mut a = SMatrix::<f64, 3, 12>::zeros();
+        for row in 0..3 {
+            for col in 0..3 {
+                a[(row, 3 * row + col)] = x[col];
+            }
+            a[(row, 9 + row)] = 1.0;
+        }
+        let aw = a.transpose() * w;
+        h += aw * a;
+        g += aw * y;
+    };
+    for (s, r) in sets.iter().zip(&p.rs) {
+        add(&(r * m), &s.ym, wm * s.nme);
+    }
+    for (f, u) in free.iter().zip(&p.us) {
+        add(u, &f.y, wf * f.w);
+    }
+    if let Some(ch) = h.cholesky() {
+        let x = ch.solve(&g);
+        p.km = Matrix3::from_row_slice(&x.as_slice()[..9]);
+        p.bm = Vector3::new(x[9], x[10], x[11]);
     }
 }
 
@@ -426,7 +576,7 @@ fn mag_cost(sets: &[WorkSet], p: &Params, dip: f64, wm: &Matrix3<f64>) -> f64 {
         .zip(&p.rs)
         .map(|(s, r)| {
             let rm = s.ym - (p.km * (r * m) + p.bm);
-            s.nm * (rm.transpose() * wm * rm)[0]
+            s.nme * (rm.transpose() * wm * rm)[0]
         })
         .sum()
 }
@@ -440,8 +590,8 @@ fn block_dip(sets: &[WorkSet], p: &mut Params, wm: &Matrix3<f64>) {
         for (s, r) in sets.iter().zip(&p.rs) {
             let res = s.ym - (p.km * (r * m) + p.bm);
             let j = p.km * (r * dm);
-            num += s.nm * (j.transpose() * wm * res)[0];
-            den += s.nm * (j.transpose() * wm * j)[0];
+            num += s.nme * (j.transpose() * wm * res)[0];
+            den += s.nme * (j.transpose() * wm * j)[0];
         }
         if den.is_nan() || den <= 0.0 {
             return;
@@ -487,21 +637,58 @@ pub(crate) fn noise_ml(sets: &[WorkSet], p: &Params, model: NoiseModel) -> (Matr
     (project_noise(ca / na, model), project_noise(cm / nm, model))
 }
 
+/// Covariance of the free samples' residuals, isotropic: `Sigma_f = mean |r|^2 I` (each
+/// residual lies along the ellipsoid normal, one degree of freedom, so `mean |r|^2` is the
+/// variance along the normal). It carries the model error of moving readings (an imperfect
+/// ellipsoid, time skew, a hand that shakes), which has no known axis structure: the free
+/// samples make an orthogonal-distance ellipsoid fit. (Shaping it like `3 mean(r r^T)`
+/// lets one badly fitting axis down-weight itself and makes the corrected magnitude on real
+/// data less steady; see the real-data test.) `Sigma_m` if degenerate.
+fn free_cov(free: &[FreeMag], p: &Params, cov_m: &Matrix3<f64>) -> Matrix3<f64> {
+    let (mut c, mut n) = (0.0, 0.0);
+    for (f, u) in free.iter().zip(&p.us) {
+        c += (f.y - (p.km * u + p.bm)).norm_squared() * f.w;
+        n += f.w;
+    }
+    let v = c / n.max(f64::MIN_POSITIVE);
+    if v.is_finite() && v > 0.0 { Matrix3::identity() * v } else { *cov_m }
+}
+
 // ----------------------------------------------------------------------------- joint problem
 
-/// Whitened mean residuals at fixed noise: `sqrt(n) L^-1 (mu - y)` per set and sensor.
+/// Whitened mean residuals at fixed noise: `sqrt(n) L^-1 (mu - y)` per set and sensor, and
+/// `sqrt(w) L_m^-1 (K_m u + b_m - y)` per free magnetometer sample.
 pub(crate) struct Joint<'a> {
     pub sets: &'a [WorkSet],
+    pub free: &'a [FreeMag],
     pub la_inv: Matrix3<f64>,
     pub lm_inv: Matrix3<f64>,
+    /// whitening of the free samples (`Sigma_f`)
+    pub lf_inv: Matrix3<f64>,
     pub layout: Layout,
 }
 
+/// Residual and Jacobian blocks of one free sample: the 12 magnetometer columns (`K_m`
+/// row-major, `b_m`) and its own 2 tangent columns.
+pub(crate) struct FreeBlocks {
+    pub res: Vector3<f64>,
+    pub jm: SMatrix<f64, 3, 12>,
+    pub ju: SMatrix<f64, 3, 2>,
+}
+
 impl<'a> Joint<'a> {
-    pub fn new(sets: &'a [WorkSet], cov_a: &Matrix3<f64>, cov_m: &Matrix3<f64>, layout: Layout) -> Option<Self> {
+    pub fn new(
+        sets: &'a [WorkSet],
+        free: &'a [FreeMag],
+        cov_a: &Matrix3<f64>,
+        cov_m: &Matrix3<f64>,
+        cov_f: &Matrix3<f64>,
+        layout: Layout,
+    ) -> Option<Self> {
         let la_inv = cov_a.cholesky()?.l().try_inverse()?;
         let lm_inv = cov_m.cholesky()?.l().try_inverse()?;
-        Some(Self { sets, la_inv, lm_inv, layout })
+        let lf_inv = cov_f.cholesky()?.l().try_inverse()?;
+        Some(Self { sets, free, la_inv, lm_inv, lf_inv, layout })
     }
 
     /// Whitened residual of set `i` and its Jacobian blocks: globals (6 x globals) and the
@@ -511,7 +698,7 @@ impl<'a> Joint<'a> {
         let s = &self.sets[i];
         let r = &p.rs[i];
         let m = field_dir(p.dip);
-        let (wa, wm) = (self.la_inv * s.na.sqrt(), self.lm_inv * s.nm.sqrt());
+        let (wa, wm) = (self.la_inv * s.na.sqrt(), self.lm_inv * s.nme.sqrt());
         let z = r * G_EARTH;
         let x = r * m;
         let mut res = SVector::<f64, 6>::zeros();
@@ -541,11 +728,36 @@ impl<'a> Joint<'a> {
         SetBlocks { res, jg, jr }
     }
 
-    fn cost(&self, p: &Params) -> f64 {
-        0.5 * (0..self.sets.len()).map(|i| self.set_blocks(p, i).res.norm_squared()).sum::<f64>()
+    /// Whitened residual of free sample `k` and its Jacobian blocks.
+    pub fn free_blocks(&self, p: &Params, k: usize) -> FreeBlocks {
+        let f = &self.free[k];
+        let u = &p.us[k];
+        let wm = self.lf_inv * f.w.sqrt();
+        let res = wm * (p.km * u + p.bm - f.y);
+        let mut jm = SMatrix::<f64, 3, 12>::zeros();
+        for row in 0..3 {
+            for col in 0..3 {
+                jm.fixed_view_mut::<3, 1>(0, 3 * row + col).copy_from(&(wm.column(row) * u[col]));
+            }
+        }
+        jm.fixed_view_mut::<3, 3>(0, 9).copy_from(&wm);
+        let ju = wm * p.km * tangent_basis(u);
+        FreeBlocks { res, jm, ju }
     }
 
-    /// Normal equations in arrow form: `H_gg`, `g_g`, and per set `H_gr`, `H_rr`, `g_r`.
+    fn cost(&self, p: &Params) -> f64 {
+        let sets = (0..self.sets.len()).map(|i| self.set_blocks(p, i).res.norm_squared()).sum::<f64>();
+        let free = (0..self.free.len())
+            .map(|k| {
+                let f = &self.free[k];
+                (self.lf_inv * (p.km * p.us[k] + p.bm - f.y)).norm_squared() * f.w
+            })
+            .sum::<f64>();
+        0.5 * (sets + free)
+    }
+
+    /// Normal equations in arrow form: `H_gg`, `g_g`, and per set / free sample the coupling,
+    /// local Hessian and local gradient.
     fn normal(&self, p: &Params) -> Arrow {
         let ng = self.layout.globals();
         let mut a = Arrow {
@@ -554,6 +766,10 @@ impl<'a> Joint<'a> {
             hgr: Vec::with_capacity(self.sets.len()),
             hrr: Vec::with_capacity(self.sets.len()),
             gr: Vec::with_capacity(self.sets.len()),
+            mag: self.layout.mag,
+            hgf: Vec::with_capacity(self.free.len()),
+            hff: Vec::with_capacity(self.free.len()),
+            gf: Vec::with_capacity(self.free.len()),
         };
         for i in 0..self.sets.len() {
             let b = self.set_blocks(p, i);
@@ -563,11 +779,26 @@ impl<'a> Joint<'a> {
             a.hrr.push(b.jr.transpose() * b.jr);
             a.gr.push(b.jr.transpose() * b.res);
         }
+        let mut hmm = SMatrix::<f64, 12, 12>::zeros();
+        let mut gm = SVector::<f64, 12>::zeros();
+        for k in 0..self.free.len() {
+            let b = self.free_blocks(p, k);
+            hmm += b.jm.transpose() * b.jm;
+            gm += b.jm.transpose() * b.res;
+            a.hgf.push(b.jm.transpose() * b.ju);
+            a.hff.push(b.ju.transpose() * b.ju);
+            a.gf.push(b.ju.transpose() * b.res);
+        }
+        let o = self.layout.mag;
+        let mut v = a.hgg.view_mut((o, o), (12, 12));
+        v += hmm;
+        let mut g = a.gg.rows_mut(o, 12);
+        g += gm;
         a
     }
 
     /// Levenberg-Marquardt on the whitened residuals, solving each damped step by the Schur
-    /// complement on the per-set rotations (O(M) per iteration instead of O(M^3)).
+    /// complement on the per-set rotations and free directions (O(M + F) per iteration).
     pub fn solve_lm(&self, init: Params, max_iterations: usize) -> (Params, lm::Termination) {
         let mut x = init;
         let mut cost = self.cost(&x);
@@ -577,31 +808,32 @@ impl<'a> Joint<'a> {
         let mut lambda = 1e-4;
         for _ in 0..max_iterations {
             let a = self.normal(&x);
-            let gmax = a.gg.amax().max(a.gr.iter().map(|g| g.amax()).fold(0.0, f64::max));
+            let gmax =
+                a.gg.amax()
+                    .max(a.gr.iter().map(|g| g.amax()).fold(0.0, f64::max))
+                    .max(a.gf.iter().map(|g| g.amax()).fold(0.0, f64::max));
             if gmax <= LM_GRADIENT_TOL * (1.0 + cost) {
                 return (x, lm::Termination::GradientConverged);
             }
             // the Gauss-Newton model predicts less decrease than round-off: at the minimum
-            if let Some((dg, dr)) = a.step(0.0) {
-                let pred = -0.5 * (a.gg.dot(&dg) + a.gr.iter().zip(&dr).map(|(g, d)| g.dot(d)).sum::<f64>());
+            if let Some(st) = a.step(0.0) {
+                let pred = -0.5
+                    * (a.gg.dot(&st.dg)
+                        + a.gr.iter().zip(&st.dr).map(|(g, d)| g.dot(d)).sum::<f64>()
+                        + a.gf.iter().zip(&st.df).map(|(g, d)| g.dot(d)).sum::<f64>());
                 if pred <= LM_PREDICTED_TOL * cost {
                     return (x, lm::Termination::CostConverged);
                 }
             }
             loop {
-                let Some((dg, dr)) = a.step(lambda) else {
+                let Some(st) = a.step(lambda) else {
                     lambda *= 10.0;
                     if lambda > LM_MAX_LAMBDA {
                         return (x, lm::Termination::NoProgress);
                     }
                     continue;
                 };
-                let mut d = DVector::zeros(self.layout.n);
-                d.rows_mut(0, dg.len()).copy_from(&dg);
-                for (i, v) in dr.iter().enumerate() {
-                    d.fixed_rows_mut::<3>(self.layout.rot + 3 * i).copy_from(v);
-                }
-                let cand = self.retract(&x, &d);
+                let cand = self.apply(&x, &st);
                 let c = self.cost(&cand);
                 if c.is_finite() && c < cost {
                     let rel = (cost - c) / cost.max(f64::MIN_POSITIVE);
@@ -622,6 +854,18 @@ impl<'a> Joint<'a> {
         (x, lm::Termination::MaxIterations)
     }
 
+    fn apply(&self, x: &Params, st: &Step) -> Params {
+        let mut d = DVector::zeros(self.layout.n);
+        d.rows_mut(0, st.dg.len()).copy_from(&st.dg);
+        for (i, v) in st.dr.iter().enumerate() {
+            d.fixed_rows_mut::<3>(self.layout.rot + 3 * i).copy_from(v);
+        }
+        for (k, v) in st.df.iter().enumerate() {
+            d.fixed_rows_mut::<2>(self.layout.free + 2 * k).copy_from(v);
+        }
+        self.retract(x, &d)
+    }
+
     /// Covariance of the parameters `(J^T J)^-1`: the global block in full and the diagonal of
     /// each rotation block, from the Schur complement. `None` if singular.
     pub fn covariance(&self, p: &Params) -> Option<ParamCov> {
@@ -631,6 +875,14 @@ impl<'a> Joint<'a> {
         for (b, di) in a.hgr.iter().zip(&dinv) {
             s -= b * di * b.transpose();
         }
+        let o = a.mag;
+        let mut smm = SMatrix::<f64, 12, 12>::zeros();
+        for (b, d) in a.hgf.iter().zip(&a.hff) {
+            let di = d.cholesky()?.inverse();
+            smm += b * di * b.transpose();
+        }
+        let mut v = s.view_mut((o, o), (12, 12));
+        v -= smm;
         let s_inv = s.cholesky()?.inverse();
         let rot_diag = a
             .hgr
@@ -672,11 +924,23 @@ struct Arrow {
     hgr: Vec<MatX3>,
     hrr: Vec<Matrix3<f64>>,
     gr: Vec<Vector3<f64>>,
+    /// offset of the 12 magnetometer globals (the only ones free samples touch)
+    mag: usize,
+    hgf: Vec<SMatrix<f64, 12, 2>>,
+    hff: Vec<Matrix2<f64>>,
+    gf: Vec<Vector2<f64>>,
+}
+
+/// A damped step: globals, per-set rotations, per-free-sample tangent steps.
+struct Step {
+    dg: DVector<f64>,
+    dr: Vec<Vector3<f64>>,
+    df: Vec<Vector2<f64>>,
 }
 
 impl Arrow {
     /// Damped step (Marquardt scaling `H + lambda diag(H)`), or `None` if singular.
-    fn step(&self, lambda: f64) -> Option<(DVector<f64>, Vec<Vector3<f64>>)> {
+    fn step(&self, lambda: f64) -> Option<Step> {
         let damp = |h: &mut DMatrix<f64>| {
             for k in 0..h.nrows() {
                 h[(k, k)] += lambda * h[(k, k)].max(1e-12);
@@ -697,9 +961,30 @@ impl Arrow {
             rhs += &bdi * g;
             dinv.push(di);
         }
+        let o = self.mag;
+        let mut smm = SMatrix::<f64, 12, 12>::zeros();
+        let mut rm = SVector::<f64, 12>::zeros();
+        let mut finv = Vec::with_capacity(self.hff.len());
+        for ((b, d), g) in self.hgf.iter().zip(&self.hff).zip(&self.gf) {
+            let mut dd = *d;
+            for k in 0..2 {
+                dd[(k, k)] += lambda * dd[(k, k)].max(1e-12);
+            }
+            let di = dd.cholesky()?.inverse();
+            let bdi = b * di;
+            smm += bdi * b.transpose();
+            rm += bdi * g;
+            finv.push(di);
+        }
+        let mut v = s.view_mut((o, o), (12, 12));
+        v -= smm;
+        let mut r = rhs.rows_mut(o, 12);
+        r += rm;
         let dg = s.cholesky()?.solve(&rhs);
         let dr = self.hgr.iter().zip(&dinv).zip(&self.gr).map(|((b, di), g)| di * (-g - b.transpose() * &dg)).collect();
-        Some((dg, dr))
+        let dgm: SVector<f64, 12> = dg.fixed_rows::<12>(o).into_owned();
+        let df = self.hgf.iter().zip(&finv).zip(&self.gf).map(|((b, di), g)| di * (-g - b.transpose() * dgm)).collect();
+        Some(Step { dg, dr, df })
     }
 }
 
@@ -719,23 +1004,34 @@ impl LeastSquaresProblem for Joint<'_> {
     }
     fn residuals(&self, p: &Params) -> DVector<f64> {
         let m = field_dir(p.dip);
-        let mut out = DVector::zeros(6 * self.sets.len());
+        let ns = self.sets.len();
+        let mut out = DVector::zeros(6 * ns + 3 * self.free.len());
         for (i, (s, r)) in self.sets.iter().zip(&p.rs).enumerate() {
             let ra = self.la_inv * (p.ka * (r * G_EARTH) + p.ba - s.ya) * s.na.sqrt();
-            let rm = self.lm_inv * (p.km * (r * m) + p.bm - s.ym) * s.nm.sqrt();
+            let rm = self.lm_inv * (p.km * (r * m) + p.bm - s.ym) * s.nme.sqrt();
             out.fixed_rows_mut::<3>(6 * i).copy_from(&ra);
             out.fixed_rows_mut::<3>(6 * i + 3).copy_from(&rm);
+        }
+        for (k, (f, u)) in self.free.iter().zip(&p.us).enumerate() {
+            let r = self.lf_inv * (p.km * u + p.bm - f.y) * f.w.sqrt();
+            out.fixed_rows_mut::<3>(6 * ns + 3 * k).copy_from(&r);
         }
         out
     }
     fn jacobian(&self, p: &Params) -> Option<DMatrix<f64>> {
         let ly = self.layout;
         let g = ly.globals();
-        let mut j = DMatrix::zeros(6 * self.sets.len(), ly.n);
-        for i in 0..self.sets.len() {
+        let ns = self.sets.len();
+        let mut j = DMatrix::zeros(6 * ns + 3 * self.free.len(), ly.n);
+        for i in 0..ns {
             let b = self.set_blocks(p, i);
             j.view_mut((6 * i, 0), (6, g)).copy_from(&b.jg);
             j.fixed_view_mut::<6, 3>(6 * i, ly.rot + 3 * i).copy_from(&b.jr);
+        }
+        for k in 0..self.free.len() {
+            let b = self.free_blocks(p, k);
+            j.fixed_view_mut::<3, 12>(6 * ns + 3 * k, ly.mag).copy_from(&b.jm);
+            j.fixed_view_mut::<3, 2>(6 * ns + 3 * k, ly.free + 2 * k).copy_from(&b.ju);
         }
         Some(j)
     }
@@ -765,100 +1061,199 @@ impl LeastSquaresProblem for Joint<'_> {
             let c = ly.rot + 3 * i;
             *r = so3::plus(r, &Vector3::new(d[c], d[c + 1], d[c + 2]));
         }
+        for (k, u) in q.us.iter_mut().enumerate() {
+            let c = ly.free + 2 * k;
+            *u = retract_dir(u, &Vector2::new(d[c], d[c + 1]));
+        }
         q
     }
 }
 
 // ----------------------------------------------------------------------------- driver
 
+/// Block sweeps at most before the joint LM when free samples are present.
+const FREE_MAX_SWEEPS: usize = 20;
 /// Rounds of (joint LM at fixed noise, noise update) after the block sweeps.
 const JOINT_ROUNDS: usize = 5;
 /// The block sweeps hand over to the joint LM once the log-likelihood changes by less than
 /// this (relative): LM converges quadratically from there, the sweeps only linearly.
 const HANDOVER_REL_TOL: f64 = 1e-9;
 
+/// Degrees of freedom of a set's magnetometer mean residual once the ellipsoid is pinned by
+/// the free samples: 3 minus about half of the set's rotation (shared with the accelerometer).
+const SET_MAG_DOF: f64 = 1.5;
+
+/// Noise covariances of the three kinds of terms.
+#[derive(Clone, Copy, Debug)]
+struct Noise {
+    a: Matrix3<f64>,
+    m: Matrix3<f64>,
+    /// free magnetometer samples (equal to `m` without any)
+    f: Matrix3<f64>,
+}
+
+/// Noise block. Without free samples: the closed-form ML covariances (spec C.5.5), exact.
+/// With free samples, in addition:
+/// - the free samples' covariance `Sigma_f` ([`free_cov`]);
+/// - an extra variance `tau Sigma_m` of the set means (a hand-held set is not perfectly
+///   still), by moments of their whitened residuals, giving the mean weights
+///   `nme = 1 / (1/nm + tau)` (`tau` ~ 0 for truly static sets), and the free samples inside
+///   the sets the weight `1 - nme / nm` that the means lose.
+///
+/// These are moment estimates, so with free samples the log-likelihood is not guaranteed to
+/// increase across this block (every other block is monotone).
+fn noise_block(sets: &mut [WorkSet], free: &mut [FreeMag], p: &Params, model: NoiseModel) -> Noise {
+    let (a, m) = noise_ml(sets, p, model);
+    if free.is_empty() {
+        return Noise { a, m, f: m };
+    }
+    update_set_weights(sets, p, &m);
+    // No robust trimming of free samples: on the real recordings the large residuals are the
+    // ellipsoid's own misfit, and trimming them at 5 robust sigma made the corrected magnitude
+    // 12 % less steady on one recording. Disturbed static sets are removed as outliers, and
+    // their samples with them.
+    for f in free.iter_mut() {
+        let share = f.set.and_then(|i| sets.get(i)).map_or(1.0, |s| 1.0 - s.nme / s.nm);
+        f.w = f.count * share.max(FREE_MIN_WEIGHT);
+    }
+    let f = free_cov(free, p, &m);
+    Noise { a, m, f }
+}
+
+/// `tr(Sigma_m^-1 Sigma_f) / 3`.
+fn variance_factor(n: &Noise) -> f64 {
+    n.m.cholesky().map_or(1.0, |c| (c.inverse() * n.f).trace() / 3.0)
+}
+
+/// `nme` of every set from the moment estimate of `tau` (see [`noise_block`]).
+fn update_set_weights(sets: &mut [WorkSet], p: &Params, cov_m: &Matrix3<f64>) {
+    let Some((_, wm)) = log_det_and_inv(cov_m) else { return };
+    let m = field_dir(p.dip);
+    // per set c_i / d - 1 / n_i estimates tau: their mean, without the sets beyond ten times
+    // the median (disturbed sets, outliers not yet removed, would inflate it; the median alone
+    // under-estimates a skewed chi2 mean)
+    let per_set: Vec<f64> = sets
+        .iter()
+        .zip(&p.rs)
+        .map(|(s, r)| {
+            let res = s.ym - (p.km * (r * m) + p.bm);
+            (res.transpose() * wm * res)[0] / SET_MAG_DOF - 1.0 / s.nm
+        })
+        .collect();
+    let med = calib_core::stats::median(&per_set).unwrap_or(0.0);
+    let tau = if med > 0.0 && med.is_finite() {
+        let kept: Vec<f64> = per_set.iter().copied().filter(|t| *t <= 10.0 * med).collect();
+        kept.iter().sum::<f64>() / kept.len().max(1) as f64
+    } else {
+        0.0
+    };
+    for s in sets.iter_mut() {
+        s.nme = 1.0 / (1.0 / s.nm + tau);
+    }
+}
+
 /// Block-coordinate ML refinement (spec C.5) followed by a joint LM at fixed noise and a final
 /// noise update; then the parameter covariance `(J^T J)^-1` of the whitened residuals.
 pub(crate) fn refine(
-    sets: &[WorkSet],
+    sets_in: &[WorkSet],
+    free_in: &[FreeMag],
     init: Params,
     cov_a0: Matrix3<f64>,
     cov_m0: Matrix3<f64>,
     opts: &Options,
 ) -> Fit {
+    let mut free_copy = free_in.to_vec();
+    let free = &mut free_copy[..];
+    let mut set_copy = sets_in.to_vec();
+    let sets = &mut set_copy[..];
     let mut p = init;
-    let (mut cov_a, mut cov_m) = (project_noise(cov_a0, opts.noise_model), project_noise(cov_m0, opts.noise_model));
+    let mut nz = {
+        let (a, m) = (project_noise(cov_a0, opts.noise_model), project_noise(cov_m0, opts.noise_model));
+        Noise { a, m, f: m }
+    };
     // guard against an initial covariance that is singular (e.g. quantised readings): the
     // first ML update adds the residual scatter
-    if cov_a.cholesky().is_none() || cov_m.cholesky().is_none() {
+    if nz.a.cholesky().is_none() || nz.m.cholesky().is_none() {
         let (a, m) = noise_ml(sets, &p, opts.noise_model);
-        cov_a = a;
-        cov_m = m;
+        nz = Noise { a, m, f: m };
     }
-    let mut blocks = vec![loglik(sets, &p, &cov_a, &cov_m)];
+    if !free.is_empty() {
+        nz = noise_block(sets, free, &p, opts.noise_model);
+    }
+    let ll = |sets: &[WorkSet], free: &[FreeMag], p: &Params, nz: &Noise| loglik(sets, free, p, &nz.a, &nz.m, &nz.f);
+    let mut blocks = vec![ll(sets, free, &p, &nz)];
     let mut sweeps_ll = Vec::new();
     let mut prev = blocks[0];
     let mut sweeps = 0;
     let mut converged = false;
-    let max_sweeps = if opts.refine { opts.max_sweeps } else { 0 };
+    // with free samples the noise block is a moment estimate and the sweeps crawl (one
+    // direction per sample, linear convergence): hand over to the joint LM early
+    let max_sweeps = match (opts.refine, free.is_empty() || !opts.joint_lm) {
+        (false, _) => 0,
+        (true, true) => opts.max_sweeps,
+        (true, false) => opts.max_sweeps.min(FREE_MAX_SWEEPS),
+    };
     let tol = if opts.joint_lm { opts.sweep_rel_tol.max(HANDOVER_REL_TOL) } else { opts.sweep_rel_tol };
     for _ in 0..max_sweeps {
         sweeps += 1;
-        let (Some((_, wa)), Some((_, wm))) = (log_det_and_inv(&cov_a), log_det_and_inv(&cov_m)) else {
+        let (Some((_, wa)), Some((_, wm)), Some((_, wf))) =
+            (log_det_and_inv(&nz.a), log_det_and_inv(&nz.m), log_det_and_inv(&nz.f))
+        else {
             break;
         };
         block_orientations(sets, &mut p, &wa, &wm);
-        blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+        if !free.is_empty() {
+            block_free(free, &mut p, &wf);
+        }
+        blocks.push(ll(sets, free, &p, &nz));
         if opts.trusted_accel.is_none() {
             block_accel(sets, &mut p, &wa);
-            blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+            blocks.push(ll(sets, free, &p, &nz));
         }
-        block_mag(sets, &mut p);
-        blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+        block_mag(sets, free, &mut p, &wm, &wf);
+        blocks.push(ll(sets, free, &p, &nz));
         if opts.fixed_dip.is_none() {
             block_dip(sets, &mut p, &wm);
-            blocks.push(loglik(sets, &p, &cov_a, &cov_m));
+            blocks.push(ll(sets, free, &p, &nz));
         }
-        let (a, m) = noise_ml(sets, &p, opts.noise_model);
-        cov_a = a;
-        cov_m = m;
-        let ll = loglik(sets, &p, &cov_a, &cov_m);
-        blocks.push(ll);
-        sweeps_ll.push(ll);
-        if (ll - prev).abs() <= tol * ll.abs().max(1.0) {
+        nz = noise_block(sets, free, &p, opts.noise_model);
+        let l = ll(sets, free, &p, &nz);
+        blocks.push(l);
+        sweeps_ll.push(l);
+        if (l - prev).abs() <= tol * l.abs().max(1.0) {
             converged = true;
             break;
         }
-        prev = ll;
+        prev = l;
     }
-    let layout = Layout::new(opts, sets.len());
+    let layout = Layout::new(opts, sets.len(), free.len());
     let mut lm_termination = None;
     if opts.joint_lm && opts.refine {
-        // joint LM at fixed noise, then the closed-form noise update; repeat until the
-        // likelihood stops moving (each step can only increase it)
-        let mut prev = loglik(sets, &p, &cov_a, &cov_m);
+        // joint LM at fixed noise, then the noise update; repeat until the likelihood stops
+        // moving (each LM step can only increase it)
+        let mut prev = ll(sets, free, &p, &nz);
         for _ in 0..JOINT_ROUNDS {
-            let Some(problem) = Joint::new(sets, &cov_a, &cov_m, layout) else { break };
+            let Some(problem) = Joint::new(sets, free, &nz.a, &nz.m, &nz.f, layout) else { break };
             let (cand, term) = problem.solve_lm(p.clone(), 30);
             lm_termination = Some(term);
-            if loglik(sets, &cand, &cov_a, &cov_m) >= loglik(sets, &p, &cov_a, &cov_m) {
+            if ll(sets, free, &cand, &nz) >= ll(sets, free, &p, &nz) {
                 p = cand;
             }
-            blocks.push(loglik(sets, &p, &cov_a, &cov_m));
-            let (a, m) = noise_ml(sets, &p, opts.noise_model);
-            cov_a = a;
-            cov_m = m;
-            let ll = loglik(sets, &p, &cov_a, &cov_m);
-            blocks.push(ll);
-            sweeps_ll.push(ll);
-            let done = (ll - prev).abs() <= 1e-12 * ll.abs().max(1.0);
-            prev = ll;
+            blocks.push(ll(sets, free, &p, &nz));
+            nz = noise_block(sets, free, &p, opts.noise_model);
+            let l = ll(sets, free, &p, &nz);
+            blocks.push(l);
+            sweeps_ll.push(l);
+            let done = (l - prev).abs() <= 1e-12 * l.abs().max(1.0);
+            prev = l;
             if done {
                 break;
             }
         }
     }
-    let param_cov = Joint::new(sets, &cov_a, &cov_m, layout).and_then(|pr| pr.covariance(&p));
+    let param_cov = Joint::new(sets, free, &nz.a, &nz.m, &nz.f, layout).and_then(|pr| pr.covariance(&p));
+    let kappa = if free.is_empty() { 1.0 } else { variance_factor(&nz) };
+    let (cov_a, cov_m) = (nz.a, nz.m);
     Fit {
         params: p,
         cov_a,
@@ -870,6 +1265,7 @@ pub(crate) fn refine(
         lm_termination,
         param_cov,
         layout,
+        free_kappa: kappa,
     }
 }
 
@@ -897,7 +1293,7 @@ mod tests {
                 };
                 let (na, ya, sa_) = stat(a, sa);
                 let (nm, ym, sm_) = stat(m, sm);
-                WorkSet { na, ya, sa: sa_, nm, ym, sm: sm_ }
+                WorkSet { na, ya, sa: sa_, nm, nme: nm, ym, sm: sm_ }
             })
             .collect();
         (sets, data.truth, sa, sm)
@@ -913,6 +1309,46 @@ mod tests {
             joint_lm: true,
             refine: true,
         }
+    }
+
+    #[test]
+    fn free_samples_jacobian_matches_numeric_and_fit_improves_the_ellipsoid() {
+        let (sets, _, _, _) = work_sets(12, 5);
+        let o = opts();
+        let (p, ca, cm) = initialise(&sets, &[], &o).unwrap();
+        // free samples on the same ellipsoid as the sets (noise 0.4 % like the sets)
+        let fit0 = refine(&sets, &[], p, ca, cm, &o);
+        let (km, bm) = (fit0.params.km, fit0.params.bm);
+        let free: Vec<FreeMag> = (0..40)
+            .map(|i| {
+                let t = i as f64 * 2.399_963;
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / 40.0;
+                let r = (1.0 - z * z).sqrt();
+                let u = Vector3::new(r * t.cos(), r * t.sin(), z);
+                let e = Vector3::new((t * 7.1).sin(), (t * 3.3).cos(), (t * 5.7).sin()) * 4e-3;
+                FreeMag { y: km * u + bm + e, count: 1.0, w: 1.0, set: None }
+            })
+            .collect();
+        let (p1, ca1, cm1) = initialise(&sets, &free, &o).unwrap();
+        assert_eq!(p1.us.len(), 40);
+        let layout = Layout::new(&o, sets.len(), free.len());
+        assert_eq!(layout.n, 22 + 3 * 12 + 2 * 40);
+        let cf = Matrix3::identity() * 1.6e-5;
+        let pr = Joint::new(&sets, &free, &ca1, &cm1, &cf, layout).unwrap();
+        let chk = check_problem_jacobian(&pr, &p1, DEFAULT_STEP, 1e-3).unwrap();
+        assert!(chk.passes(1e-4, 1e-6), "{chk:?}");
+        // the joint fit keeps every free sample on the ellipsoid: residual rms ~ the noise
+        // (4e-3 per axis, one normal component survives: below 1e-2)
+        let fit = refine(&sets, &free, p1, ca1, cm1, &o);
+        let rms = (free
+            .iter()
+            .zip(&fit.params.us)
+            .map(|(f, u)| (f.y - (fit.params.km * u + fit.params.bm)).norm_squared())
+            .sum::<f64>()
+            / free.len() as f64)
+            .sqrt();
+        assert!(rms < 1e-2, "{rms}");
+        assert!(fit.param_cov.is_some());
     }
 
     #[test]
@@ -953,15 +1389,15 @@ mod tests {
     fn joint_jacobian_matches_numeric_and_respects_gauge() {
         let (sets, truth, sa, sm) = work_sets(12, 4);
         let o = opts();
-        let (p, ca, cm) = initialise(&sets, &o).unwrap();
-        let layout = Layout::new(&o, sets.len());
+        let (p, ca, cm) = initialise(&sets, &[], &o).unwrap();
+        let layout = Layout::new(&o, sets.len(), 0);
         assert_eq!(layout.globals(), 22);
-        let pr = Joint::new(&sets, &ca, &cm, layout).unwrap();
+        let pr = Joint::new(&sets, &[], &ca, &cm, &cm, layout).unwrap();
         let chk = check_problem_jacobian(&pr, &p, DEFAULT_STEP, 1e-3).unwrap();
         // residuals are O(sqrt(n) * offset / sigma) ~ 1e3: central differences give ~1e-6 abs
         assert!(chk.passes(1e-4, 1e-6), "{chk:?}");
         // gauge: estimate keeps K_a upper-triangular and the field in the x-z plane
-        let fit = refine(&sets, p, ca, cm, &o);
+        let fit = refine(&sets, &[], p, ca, cm, &o);
         let ka = fit.params.ka;
         assert!(ka[(1, 0)] == 0.0 && ka[(2, 0)] == 0.0 && ka[(2, 1)] == 0.0 && ka.diagonal().min() > 0.0);
         assert!(fit.param_cov.is_some(), "gauge fixed: J^T J must be invertible");
@@ -969,9 +1405,9 @@ mod tests {
         let _ = (sa, sm);
         // the trusted-accelerometer / fixed-dip variants drop their columns
         let o2 = Options { fixed_dip: Some(0.5), trusted_accel: Some((ka, fit.params.ba)), ..opts() };
-        let l2 = Layout::new(&o2, sets.len());
+        let l2 = Layout::new(&o2, sets.len(), 0);
         assert_eq!(l2.globals(), 12);
-        let pr2 = Joint::new(&sets, &ca, &cm, l2).unwrap();
+        let pr2 = Joint::new(&sets, &[], &ca, &cm, &cm, l2).unwrap();
         let chk2 = check_problem_jacobian(&pr2, &fit.params, DEFAULT_STEP, 1e-3).unwrap();
         assert!(chk2.passes(1e-4, 1e-6), "{chk2:?}");
     }

@@ -1,12 +1,12 @@
 //! Real recordings: InvenSense MPU6050 + Honeywell HMC5883L, hand-rotated
 //! (`../shared/data/sensor_fusion_mpu6050_hmc5883l/data/set-2` beside the repository, EUPL-1.2, sunsided/sensor-fusion).
-//! Skipped (with a message) when the data directory is absent.
+//! Fails (not skips) when the data directory is absent.
 //!
 //! Axis notes from the data set's README: the accelerometer reports -1 g on the axis pointing up
 //! (the gravity vector), so it is negated into the ROS specific-force convention; units are g
 //! (accelerometer) and gauss (magnetometer, 1 G = 1e-4 T). The gyroscope is in raw counts with
 //! a bias and a flipped x sign, so it is not used.
-use calib_imu::{Calibrator, Config, DetectionConfig, Observation};
+use calib_imu::{Calibrator, Config, DetectionConfig, Observation, Refusal};
 use nalgebra::Vector3;
 use std::path::Path;
 
@@ -32,30 +32,60 @@ fn read_csv(path: &Path, scale: f64) -> Option<Vec<(f64, Vector3<f64>)>> {
 /// `(name, accelerometer samples, magnetometer samples)` of one recording.
 type Recording = (String, Vec<(f64, Vector3<f64>)>, Vec<(f64, Vector3<f64>)>);
 
-fn sequences() -> Option<Vec<Recording>> {
+/// The rotation recordings the issue calibrates on (one magnetic environment).
+const ROTATIONS: [&str; 6] = [
+    "full-sphere",
+    "rotate-ccw-around-x-pointing-forward",
+    "rotate-ccw-around-x-pointing-up",
+    "rotate-ccw-around-y-pointing-left",
+    "rotate-ccw-around-z-pointing-up",
+    "roll-and-tilt-at-45-90",
+];
+/// Static recordings, made under other magnetic conditions (field magnitudes ~16 % apart for
+/// the same pose): judged on the accelerometer only.
+const STATIC: [&str; 3] = [
+    "unmoved-with-x-pointing-forward",
+    "unmoved-with-z-pointing-front-and-x-up",
+    "unmoved-with-z-pointing-front-and-y-down",
+];
+
+fn load(names: &[&str]) -> Vec<Recording> {
     let root = data_dir();
-    let names = [
-        "unmoved-with-x-pointing-forward",
-        "unmoved-with-z-pointing-front-and-x-up",
-        "unmoved-with-z-pointing-front-and-y-down",
-        "roll-and-tilt-at-45-90",
-        "full-sphere",
-        "rotate-ccw-around-x-pointing-forward",
-        "rotate-ccw-around-y-pointing-left",
-        "rotate-ccw-around-z-pointing-up",
-        "rotate-ccw-around-x-pointing-up",
-        "pan-along-x-pointing-forward",
-        "pan-along-y-pointing-left",
-        "pan-along-z-pointing-up",
-    ];
-    let mut out = Vec::new();
-    for n in names {
-        let dir = root.join(n);
-        let acc = read_csv(&dir.join("mpu6050_accelerometer.csv"), -G0)?;
-        let mag = read_csv(&dir.join("hmc5883l_compass.csv"), 1e-4)?;
-        out.push((n.to_string(), acc, mag));
+    names
+        .iter()
+        .map(|n| {
+            let dir = root.join(n);
+            let acc = read_csv(&dir.join("mpu6050_accelerometer.csv"), -G0);
+            let mag = read_csv(&dir.join("hmc5883l_compass.csv"), 1e-4);
+            match (acc, mag) {
+                (Some(a), Some(m)) => (n.to_string(), a, m),
+                _ => panic!("real data missing or unreadable under {}", dir.display()),
+            }
+        })
+        .collect()
+}
+
+/// Recordings one after the other on a common clock (1000 s apart).
+fn feed(c: &mut Calibrator, seqs: &[Recording]) {
+    for (k, (_, acc, mag)) in seqs.iter().enumerate() {
+        let off = 1000.0 * k as f64;
+        let mut obs: Vec<Observation> = acc
+            .iter()
+            .map(|&(t, v)| Observation::accel(t + off, v))
+            .chain(mag.iter().map(|&(t, v)| Observation::mag(t + off, v)))
+            .collect();
+        obs.sort_by(|a, b| a.sample.t_s.total_cmp(&b.sample.t_s));
+        for o in obs {
+            let _ = c.push(o);
+        }
     }
-    Some(out)
+}
+
+/// Coefficient of variation of the norms.
+fn cv(v: &[Vector3<f64>]) -> f64 {
+    let n: Vec<f64> = v.iter().map(|x| x.norm()).collect();
+    let mean = n.iter().sum::<f64>() / n.len() as f64;
+    (n.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n.len() as f64).sqrt() / mean
 }
 
 /// Hand-held holds are quasi-static: tremor of ~0.2 m/s^2 and slow drift.
@@ -65,29 +95,19 @@ fn hand_held() -> Config {
 
 #[test]
 fn hand_rotated_recordings_calibrate_consistently() {
-    let seqs = sequences().unwrap_or_else(|| panic!("real data missing or unreadable under {}", data_dir().display()));
+    let seqs = load(&ROTATIONS);
     let mut c = Calibrator::new(hand_held()).unwrap();
-    // recordings one after the other on a common clock (1000 s apart)
-    for (k, (name, acc, mag)) in seqs.iter().enumerate() {
-        let off = 1000.0 * k as f64;
-        let mut obs: Vec<Observation> = acc
-            .iter()
-            .map(|&(t, v)| Observation::accel(t + off, v))
-            .chain(mag.iter().map(|&(t, v)| Observation::mag(t + off, v)))
-            .collect();
-        obs.sort_by(|a, b| a.sample.t_s.total_cmp(&b.sample.t_s));
-        let before = c.progress().sets;
-        for o in obs {
-            let _ = c.push(o);
-        }
-        eprintln!("{name}: {} sets", c.progress().sets - before);
-    }
-    let p = c.progress();
-    eprintln!("progress: {p:?}");
+    feed(&mut c, &seqs);
     let rep = c.solve().unwrap();
     eprintln!(
-        "found {} used {} rejected {}, refusals {:?}, warnings {:?}",
-        rep.sets_found, rep.sets_used, rep.sets_rejected, rep.refusals, rep.warnings
+        "found {} used {} rejected {}, refusals {:?}, warnings {:?}, {} free magnetometer samples (variance factor {:.2})",
+        rep.sets_found,
+        rep.sets_used,
+        rep.sets_rejected,
+        rep.refusals,
+        rep.warnings,
+        rep.free_mag_samples,
+        rep.free_mag_variance_factor
     );
     let est = rep.estimate.as_ref().expect("real data must calibrate");
     eprintln!("K_a = {}b_a = {}", est.accel_gain, est.accel_bias.transpose());
@@ -101,6 +121,8 @@ fn hand_rotated_recordings_calibrate_consistently() {
         rep.expected_whitened_rms,
         rep.sweeps
     );
+    // every magnetometer sample (between and inside the sets) feeds the ellipsoid
+    assert!(rep.free_mag_samples > 15_000, "{}", rep.free_mag_samples);
     // physical plausibility: accelerometer gain ~ g0 on the diagonal within 10 %, bias < 1 m/s^2
     for k in 0..3 {
         assert!((est.accel_gain[(k, k)] / G0 - 1.0).abs() < 0.1, "{}", est.accel_gain);
@@ -111,25 +133,81 @@ fn hand_rotated_recordings_calibrate_consistently() {
     assert!(field > 20e-6 && field < 80e-6, "{field}");
     // northern hemisphere: the field points below the horizon, inclination 55-75 deg there
     assert!(est.dip_rad.to_degrees() < -40.0 && est.dip_rad.to_degrees() > -80.0, "{}", est.dip_rad.to_degrees());
-    // corrected readings of the used sets have unit norm within 1 % (held-in check)
-    for (r, q) in rep.set_residuals.iter().zip(&est.body_from_earth) {
-        let _ = (r, q);
+    // the corrected field magnitude is steady within every rotation recording: below 1.5 %
+    // coefficient of variation (raw: 4-14 %; measured 0.35-1.3 %, roll-and-tilt the worst)
+    for (name, _, mag) in &seqs {
+        let corrected: Vec<Vector3<f64>> = mag.iter().map(|(_, v)| est.correct_mag(v).unwrap()).collect();
+        let raw: Vec<Vector3<f64>> = mag.iter().map(|(_, v)| *v).collect();
+        let (a, b) = (cv(&corrected), cv(&raw));
+        eprintln!("{name}: |m| cv corrected {a:.4} raw {b:.4}");
+        assert!(a < 0.015 && a < b, "{name}: {a} vs raw {b}");
     }
-    let acc_norms: Vec<f64> = seqs[0].1.iter().map(|(_, v)| est.correct_accel(v).unwrap().norm() / G0).collect();
-    let mean = acc_norms.iter().sum::<f64>() / acc_norms.len() as f64;
-    assert!((mean - 1.0).abs() < 0.01, "{mean}");
-    // the angle between calibrated gravity and field is the same in every still pose:
-    // spread (std) of g.m over the still recordings below 1 degree
+    // the angle between calibrated gravity and field is the same in every used set: spread
+    // (std) below 2 degrees (hand-held sets; measured ~1 degree)
     let mut angles = Vec::new();
-    for (_, acc, mag) in seqs.iter().take(3) {
-        let a = acc.iter().fold(Vector3::zeros(), |s, (_, v)| s + v) / acc.len() as f64;
-        let m = mag.iter().fold(Vector3::zeros(), |s, (_, v)| s + v) / mag.len() as f64;
-        let va = est.correct_accel(&a).unwrap().normalize();
-        let vm = est.correct_mag(&m).unwrap().normalize();
+    for (r, q) in rep.set_residuals.iter().zip(&est.body_from_earth) {
+        let m = Vector3::new(est.dip_rad.cos(), 0.0, est.dip_rad.sin());
+        let ya = est.accel_gain * (q * Vector3::z()) + est.accel_bias + r.accel_residual_m_s2;
+        let ym = est.mag_gain * (q * m) + est.mag_bias + r.mag_residual_t;
+        let va = est.correct_accel(&ya).unwrap().normalize();
+        let vm = est.correct_mag(&ym).unwrap().normalize();
         angles.push(va.dot(&vm).clamp(-1.0, 1.0).acos().to_degrees());
     }
-    eprintln!("g-m angles of the three still recordings: {angles:?} (expected {:.2})", 90.0 - est.dip_rad.to_degrees());
-    for a in &angles {
-        assert!((a - (90.0 - est.dip_rad.to_degrees())).abs() < 2.0, "{angles:?}");
+    let mean = angles.iter().sum::<f64>() / angles.len() as f64;
+    let sd = (angles.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / angles.len() as f64).sqrt();
+    eprintln!("g-m angle over the used sets: {mean:.2} +- {sd:.2} deg (model {:.2})", 90.0 - est.dip_rad.to_degrees());
+    assert!(sd < 2.0 && (mean - (90.0 - est.dip_rad.to_degrees())).abs() < 1.0, "{angles:?}");
+    // the static recordings (other magnetic conditions): accelerometer only, |a| within 1.5 %
+    // of 1 g (measured <= 0.9 %; hand-held sets bias the scale slightly)
+    for (name, acc, _) in load(&STATIC) {
+        let n: Vec<f64> = acc.iter().map(|(_, v)| est.correct_accel(v).unwrap().norm() / G0).collect();
+        let mean = n.iter().sum::<f64>() / n.len() as f64;
+        eprintln!("{name}: mean corrected |a| {mean:.4} g");
+        assert!((mean - 1.0).abs() < 0.015, "{name}: {mean}");
+    }
+}
+
+/// A recording that covers too few directions (one single-axis rotation) is refused with a
+/// coverage reason, or, if it is solved, never leaves the data less consistent than raw.
+#[test]
+fn single_axis_rotation_alone_is_refused_or_harmless() {
+    for name in &ROTATIONS[1..5] {
+        let seqs = load(&[name]);
+        let mut c = Calibrator::new(hand_held()).unwrap();
+        feed(&mut c, &seqs);
+        let rep = c.solve().unwrap();
+        let (_, acc, mag) = &seqs[0];
+        match &rep.estimate {
+            None => {
+                let why: Vec<String> = rep.refusals.iter().map(|r| r.to_string()).collect();
+                eprintln!("{name}: refused: {}", why.join("; "));
+                assert!(
+                    rep.refusals.iter().any(|r| matches!(
+                        r,
+                        Refusal::TiltLimited { .. }
+                            | Refusal::GravityCoplanar { .. }
+                            | Refusal::FieldNotMoving { .. }
+                            | Refusal::TooFewSets { .. }
+                    )),
+                    "{name}: {:?}",
+                    rep.refusals
+                );
+                assert!(!c.progress().ready);
+            }
+            Some(est) => {
+                let raw: Vec<Vector3<f64>> = mag.iter().map(|(_, v)| *v).collect();
+                let cor: Vec<Vector3<f64>> = raw.iter().map(|v| est.correct_mag(v).unwrap()).collect();
+                let ra: Vec<Vector3<f64>> = acc.iter().map(|(_, v)| *v).collect();
+                let ca: Vec<Vector3<f64>> = ra.iter().map(|v| est.correct_accel(v).unwrap()).collect();
+                eprintln!(
+                    "{name}: solved: mag cv {} (raw {}), accel cv {} (raw {})",
+                    cv(&cor),
+                    cv(&raw),
+                    cv(&ca),
+                    cv(&ra)
+                );
+                assert!(cv(&cor) <= cv(&raw) && cv(&ca) <= cv(&ra) * 1.05, "{name}");
+            }
+        }
     }
 }

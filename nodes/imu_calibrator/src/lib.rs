@@ -16,6 +16,7 @@
 //! `imu_report.png`.
 #![deny(missing_docs)]
 
+mod font;
 mod report;
 
 use std::collections::BTreeMap;
@@ -31,7 +32,8 @@ use calib_msgs::sensor_msgs::{Imu, MagneticField};
 use calib_msgs::std_msgs::Header;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use node_kit::{
-    Calibrator, Input, InputKind, InputSpec, NodeSpec, Outgoing, ParamSpec, Params, Rejection, SolveContext, Solved,
+    Calibrator, Input, InputKind, InputSpec, NodeSpec, Outgoing, ParamSpec, Params, Rejection, RunMode, SolveContext,
+    Solved,
 };
 
 /// Input topics.
@@ -130,6 +132,16 @@ pub fn spec() -> NodeSpec {
                 .range(1e-12, 0.5)
                 .describe("a set whose chi2 exceeds the 1 - p quantile of chi2(3) is removed as an outlier"),
             ParamSpec::int("max_outliers", c.max_outliers as i64).unit("sets").range(0.0, 1e4).describe("at most this many outlier sets removed"),
+            ParamSpec::double("max_stream_gap_s", c.max_stream_gap_s)
+                .unit("s")
+                .range(1e-3, 3600.0)
+                .describe("a pause longer than this in the Imu or MagneticField stream is counted; a stream ending this much before the other is reported as stopped"),
+            ParamSpec::bool("mag_free_samples", c.mag_free_samples)
+                .describe("also fit the magnetometer ellipsoid to every sample between the static sets (alignment and dip still from the sets)"),
+            ParamSpec::int("max_free_mag_samples", c.max_free_mag_samples as i64)
+                .unit("samples")
+                .range(1.0, 1e7)
+                .describe("at most this many free magnetometer samples in the fit (evenly subsampled beyond)"),
             ParamSpec::bool("publish_corrected", true).describe("publish imu/data_corrected and imu/mag_corrected once calibrated"),
             ParamSpec::bool("write_report_png", true).describe("write imu_report.png with every result"),
         ],
@@ -187,6 +199,9 @@ fn estimator_config(p: &Params) -> anyhow::Result<Config> {
         refine: true,
         outlier_probability: p.f64("outlier_probability"),
         max_outliers: p.i64("max_outliers") as usize,
+        mag_free_samples: p.bool("mag_free_samples"),
+        max_stream_gap_s: p.f64("max_stream_gap_s"),
+        max_free_mag_samples: p.i64("max_free_mag_samples") as usize,
     };
     cfg.validate().context("imu_calibrator parameters")?;
     Ok(cfg)
@@ -248,7 +263,6 @@ fn rejection_key(r: SampleRejection) -> &'static str {
 /// The calibrator node state.
 #[derive(Debug)]
 pub struct ImuNode {
-    cfg: Config,
     est: Estimator,
     field_norm_param: f64,
     publish_corrected: bool,
@@ -272,15 +286,12 @@ impl ImuNode {
     /// Build from checked parameters.
     pub fn from_params(p: &Params) -> anyhow::Result<Self> {
         let cfg = estimator_config(p)?;
-        let est = Estimator::new(cfg.clone()).context("imu_calibrator parameters")?;
+        let est = Estimator::new(cfg).context("imu_calibrator parameters")?;
         Ok(ImuNode {
-            cfg,
             est,
             field_norm_param: p.f64("field_norm_t"),
-            // In bag mode the corrected streams are regenerated for the whole bag with the final
-            // calibration (finish_bag); publishing them per message as well would record
-            // duplicates made with intermediate calibrations. node-kit does not tell the mode.
-            publish_live: p.bool("publish_corrected") && !std::env::args().any(|a| a == "--bag"),
+            // live until node-kit says otherwise (set_mode, before the first input)
+            publish_live: p.bool("publish_corrected"),
             publish_corrected: p.bool("publish_corrected"),
             write_png: p.bool("write_report_png"),
             epoch_ns: None,
@@ -550,6 +561,13 @@ impl Calibrator for ImuNode {
         vec![InputSpec::sensor(IMU_TOPIC, InputKind::Imu), InputSpec::sensor(MAG_TOPIC, InputKind::MagneticField)]
     }
 
+    fn set_mode(&mut self, mode: RunMode) {
+        // In bag mode the corrected streams are regenerated for the whole bag with the final
+        // calibration (finish_bag); publishing them per message as well would record
+        // duplicates made with intermediate calibrations.
+        self.publish_live = self.publish_corrected && mode == RunMode::Live;
+    }
+
     fn push(&mut self, _topic: &str, input: &Input, out: &mut Vec<Outgoing>) -> Result<(), Rejection> {
         match input {
             Input::Imu(m) => self.push_imu(m, out),
@@ -588,12 +606,16 @@ impl Calibrator for ImuNode {
                 p.total_cells,
                 p.field_coverage * 100.0
             );
-            if p.ready {
+            let mut text = if p.ready {
                 format!("{head}: ready")
             } else {
                 let why: Vec<String> = p.reasons.iter().map(|r| r.to_string()).collect();
                 format!("{head}; {}", why.join("; "))
+            };
+            for w in &p.stream_warnings {
+                text += &format!("; {w}");
             }
+            text
         };
         CalibrationProgress {
             coverage_fractions: vec![p.gravity_coverage, p.field_coverage],
@@ -636,6 +658,12 @@ impl Calibrator for ImuNode {
             rep.whitened_rms,
             rep.expected_whitened_rms,
         );
+        let summary = format!(
+            "{summary}; {} magnetometer samples between the sets (residual rms {:.3} uT, variance factor {:.2})",
+            rep.free_mag_samples,
+            rep.free_mag_residual_rms_t * 1e6,
+            rep.free_mag_variance_factor
+        );
         let mut solved = Solved::new(result, summary);
         solved.warnings = rep.warnings.iter().map(|w| w.to_string()).collect();
         if rep.whitened_rms > 3.0 * rep.expected_whitened_rms.max(0.1) {
@@ -647,12 +675,15 @@ impl Calibrator for ImuNode {
         }
         solved.files.push((MADGWICK_FILE.into(), self.madgwick_yaml(e).into_bytes()));
         if self.write_png {
+            let cov = self.est.progress();
             let data = report::ReportData {
                 estimate: e,
                 report: &rep,
                 accel: self.imu_log.iter().map(|r| r.accel).collect(),
                 mag: self.mag_log.iter().map(|m| m.1).collect(),
-                coverage_level: self.cfg.coverage_level,
+                gravity_cells: cov.gravity_cells,
+                field_cells: (cov.field_coverage * cov.total_cells as f64).round() as usize,
+                total_cells: cov.total_cells,
             };
             match report::render_png(&data) {
                 Ok(png) => solved.files.push((REPORT_FILE.into(), png)),

@@ -152,64 +152,133 @@ fn disturbed_sets_are_rejected_as_outliers() {
     }
 }
 
-/// A benign recording with bad messages mixed in: NaN, zero field, saturated accelerometer,
-/// stamps going backwards, a duplicated magnetometer stamp.
-#[test]
-fn bad_input_is_counted_and_the_node_keeps_going() {
-    let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("bad.mcap");
+fn imu_msg(t: f64, a: Vector3<f64>) -> Imu {
+    let mut m = Imu::default();
+    m.header.stamp = Time::from_nanos(stamp(t));
+    m.header.frame_id = "imu_link".into();
+    m.linear_acceleration = calib_convert::imu::to_ros(&a);
+    m.angular_velocity_covariance[0] = -1.0;
+    m
+}
+
+fn mag_msg(t: f64, v: Vector3<f64>) -> MagneticField {
+    let mut m = MagneticField::default();
+    m.header.stamp = Time::from_nanos(stamp(t));
+    m.magnetic_field = calib_convert::imu::to_ros(&v);
+    m
+}
+
+fn stamp(t: f64) -> i64 {
+    imu_bag::START_NS + (t * 1e9).round() as i64
+}
+
+/// Write a benign recording (seed) through `edit`, which sees every message in time order
+/// (`(t, is_imu, reading)`) and writes whatever it wants with the writer.
+fn write_edited(
+    path: &std::path::Path,
+    seed: u64,
+    mut edit: impl FnMut(&mut BagWriter, usize, f64, bool, Vector3<f64>),
+) -> calib_synth::imu::ImuTruth {
     let sc = imu_bag::scenario("imu-benign", None).unwrap();
-    let rec = generate_recording(&sc, 6);
-    let mut w = BagWriter::create(&bag, WriteOptions::default()).unwrap();
+    let rec = generate_recording(&sc, seed);
+    let mut w = BagWriter::create(path, WriteOptions::default()).unwrap();
     w.add_topic("/imu/data_raw", "sensor_msgs/msg/Imu", Qos::SENSOR).unwrap();
     w.add_topic("/imu/mag", "sensor_msgs/msg/MagneticField", Qos::SENSOR).unwrap();
-    let ns = |t: f64| imu_bag::START_NS + (t * 1e9).round() as i64;
-    let imu = |t: f64, a: Vector3<f64>| {
-        let mut m = Imu::default();
-        m.header.stamp = Time::from_nanos(ns(t));
-        m.header.frame_id = "imu_link".into();
-        m.linear_acceleration = calib_convert::imu::to_ros(&a);
-        m.angular_velocity_covariance[0] = -1.0;
-        m
-    };
-    let mag = |t: f64, v: Vector3<f64>| {
-        let mut m = MagneticField::default();
-        m.header.stamp = Time::from_nanos(ns(t));
-        m.magnetic_field = calib_convert::imu::to_ros(&v);
-        m
-    };
-    let mut bad = 0;
     let mut events: Vec<(f64, bool, Vector3<f64>)> =
         rec.accel.iter().map(|&(t, a)| (t, true, a)).chain(rec.mag.iter().map(|&(t, v)| (t, false, v))).collect();
     events.sort_by(|a, b| a.0.total_cmp(&b.0));
     for (k, &(t, is_imu, v)) in events.iter().enumerate() {
-        let log = ns(t) as u64;
-        if is_imu {
-            w.write("/imu/data_raw", log, &imu(t, v)).unwrap();
-        } else {
-            w.write("/imu/mag", log, &mag(t, v)).unwrap();
-        }
+        edit(&mut w, k, t, is_imu, v);
+    }
+    w.finish().unwrap();
+    rec.truth
+}
+
+fn write_plain(w: &mut BagWriter, t: f64, is_imu: bool, v: Vector3<f64>) {
+    if is_imu {
+        w.write("/imu/data_raw", stamp(t) as u64, &imu_msg(t, v)).unwrap();
+    } else {
+        w.write("/imu/mag", stamp(t) as u64, &mag_msg(t, v)).unwrap();
+    }
+}
+
+/// A benign recording with bad messages mixed in: NaN, zero field, saturated accelerometer,
+/// stamps going backwards, duplicated magnetometer messages.
+#[test]
+fn bad_input_is_counted_and_the_node_keeps_going() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bad.mcap");
+    let mut bad = 0;
+    let truth = write_edited(&bag, 6, |w, k, t, is_imu, v| {
+        write_plain(w, t, is_imu, v);
+        let log = stamp(t) as u64;
         if k % 997 == 0 {
-            w.write("/imu/data_raw", log, &imu(t + 1e-4, Vector3::new(f64::NAN, 0.0, 9.8))).unwrap();
-            w.write("/imu/mag", log, &mag(t + 1e-4, Vector3::zeros())).unwrap();
-            w.write("/imu/data_raw", log, &imu(t - 5.0, v)).unwrap(); // backwards
-            w.write("/imu/data_raw", log, &imu(t + 2e-4, Vector3::new(500.0, 0.0, 0.0))).unwrap(); // saturated
+            w.write("/imu/data_raw", log, &imu_msg(t + 1e-4, Vector3::new(f64::NAN, 0.0, 9.8))).unwrap();
+            w.write("/imu/mag", log, &mag_msg(t + 1e-4, Vector3::zeros())).unwrap();
+            w.write("/imu/data_raw", log, &imu_msg(t - 5.0, v)).unwrap(); // backwards
+            w.write("/imu/data_raw", log, &imu_msg(t + 2e-4, Vector3::new(500.0, 0.0, 0.0))).unwrap(); // saturated
             bad += 4;
         }
-    }
+        if !is_imu && k % 301 == 0 {
+            // the same message twice
+            w.write("/imu/mag", log, &mag_msg(t, v)).unwrap();
+            bad += 1;
+        }
+    });
     assert!(bad > 40);
-    w.finish().unwrap();
     let out = dir.path().join("out");
     let o = run_bag(&bag, &out, &["write_report_png:=false"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stderr}");
-    for r in ["non_finite", "zero_vector", "time_backwards", "saturated"] {
+    for r in ["non_finite", "zero_vector", "time_backwards", "saturated", "duplicate_stamp"] {
         assert!(stderr.contains(r), "summary lacks {r}: {stderr}");
     }
     let j = result_json(&out);
     assert_eq!(j["sets_used"].as_u64().unwrap(), 24, "{stderr}");
     let p = params(&j);
     for k in 0..3 {
-        assert!((p.ba[k] - rec.truth.accel_bias[k]).abs() <= 5.0 * p.ba_std[k]);
+        assert!((p.ba[k] - truth.accel_bias[k]).abs() <= 5.0 * p.ba_std[k]);
     }
+}
+
+/// The magnetometer stops publishing at 70 % of the recording and the Imu pauses for 2.5 s:
+/// both are reported (result notes) and the sets before the stop still calibrate.
+#[test]
+fn sensor_that_stops_publishing_is_reported() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("stop.mcap");
+    let sc = imu_bag::scenario("imu-benign", None).unwrap();
+    let t_end = generate_recording(&sc, 8).accel.last().unwrap().0;
+    let (t_stop, pause) = (0.7 * t_end, (0.3 * t_end, 0.3 * t_end + 2.5));
+    write_edited(&bag, 8, |w, _, t, is_imu, v| {
+        let dropped = if is_imu { t >= pause.0 && t < pause.1 } else { t >= t_stop };
+        if !dropped {
+            write_plain(w, t, is_imu, v);
+        }
+    });
+    let out = dir.path().join("out");
+    let o = run_bag(&bag, &out, &["write_report_png:=false"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    let j = result_json(&out);
+    let notes: Vec<&str> = j["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    let all = notes.join("\n");
+    assert!(all.contains("magnetometer stopped publishing"), "{all}");
+    assert!(all.contains("accelerometer paused 1 times"), "{all}");
+    // 24 holds; ~30 % after the stop and one near the pause are lost
+    let used = j["sets_used"].as_u64().unwrap();
+    assert!((12..=18).contains(&used), "{used}: {stderr}");
+}
+
+/// A magnetometer that never moves (stuck at one reading) is refused with the reason.
+#[test]
+fn magnetometer_that_never_moves_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("stuck.mcap");
+    let stuck = Vector3::new(20e-6, -5e-6, 40e-6);
+    write_edited(&bag, 9, |w, _, t, is_imu, v| write_plain(w, t, is_imu, if is_imu { v } else { stuck }));
+    let o = run_bag(&bag, &dir.path().join("out"), &["write_report_png:=false"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("magnetometer directions span only 0.0 degrees"), "{stderr}");
 }

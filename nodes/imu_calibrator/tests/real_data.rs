@@ -190,25 +190,38 @@ fn set2_rotations_calibrate_steadier_than_raw_and_magcal() {
         let am = angles.iter().sum::<f64>() / angles.len().max(1) as f64;
         let asd = (angles.iter().map(|a| (a - am).powi(2)).sum::<f64>() / angles.len().max(1) as f64).sqrt();
         lines.push(format!(
-            "{name:40} |m| cv: ours {:.4} ellipsoid9 {:.4} magcal {} | quasi-static {} samples: |a|/g rms err {:.4}, g-m angle {am:.2} +- {asd:.2} deg",
+            "{name:40} |m| cv: ours {:.5} ellipsoid9 {:.5} magcal {} | quasi-static {} samples: |a|/g rms err {:.4}, g-m angle {am:.2} +- {asd:.2} deg",
             ours,
             ell,
-            mc.map_or("n/a".into(), |v| format!("{v:.4}")),
+            mc.map_or("n/a".into(), |v| format!("{v:.5}")),
             qs.len(),
             acc_rms
         ));
         let raw_cv = cv(&raw);
         lines[k] += &format!(" | raw cv {raw_cv:.4}");
-        // Measured (07:24 UTC, see the report): ours is steadier than raw and than magcal
-        // (whose centre is the sample mean, biased by uneven coverage), but NOT as steady as
-        // the 9-parameter ellipsoid fit, which is fitted on these very samples while ours uses
-        // only the quasi-static hand-held sets (28 of 50 kept). The ellipsoid gap is a known
-        // shortfall: it is printed, not asserted.
+        // Ours fits every magnetometer sample (each with its own direction: an orthogonal-
+        // distance ellipsoid) jointly with the quasi-static sets that fix the alignment and
+        // the dip; the 9-parameter fit is algebraic on the same samples. Both are fitted on the
+        // six recordings pooled and judged per recording, so neither minimises every row: a
+        // 2 % margin. (Measured: ours 1-4 % below the ellipsoid on four rows, equal on one, and
+        // 1.3 % above on rotate-ccw-around-y-pointing-left; a plain orthogonal-distance fit of
+        // the same samples in numpy is 2 % above there too, and a fit of |v| - 1 in the
+        // calibrated frame is equal there but above on full-sphere: no fit beats the algebraic
+        // one on every row.) magcal (centre = sample mean, biased by the uneven coverage) is
+        // far behind: no margin.
         assert!(ours < raw_cv, "{name}: ours {ours} not steadier than raw {raw_cv}");
+        assert!(ours <= 1.02 * ell, "{name}: ours {ours} vs 9-parameter ellipsoid {ell}");
         if let Some(mc) = mc {
-            assert!(ours <= 1.05 * mc + 1e-3, "{name}: ours {ours} vs magcal {mc}");
+            assert!(ours <= mc, "{name}: ours {ours} vs magcal {mc}");
         }
-        let _ = ell;
+        // the field-gravity angle is steady in the quasi-static stretches: its mean within
+        // 2 degrees of the model's 90 deg + inclination, its spread below 3.5 degrees (hand-held
+        // stretches with axis std up to 0.03 g: ~1.7 degrees of tilt noise on gravity alone;
+        // measured 0.4-3.0 degrees)
+        let model_angle = 90.0 + j["magnetic_dip"].as_f64().unwrap().to_degrees();
+        if !angles.is_empty() {
+            assert!((am - model_angle).abs() < 2.0 && asd < 3.5, "{name}: {am} +- {asd} vs {model_angle}");
+        }
         // hand-held quasi-static stretches (0.5 s windows with axis std < 0.03 g still contain
         // tremor and linear acceleration): |a| = 1 g within 3 % RMS
         if !acc_err.is_empty() {
@@ -224,10 +237,10 @@ fn set2_rotations_calibrate_steadier_than_raw_and_magcal() {
         statics.push((name, mean / G0));
     }
     eprintln!("{}", lines.join("\n"));
-    // a still sensor: within 2 % of 1 g (measured: up to 1.3 %; the calibration comes from
+    // a still sensor: within 1.5 % of 1 g (measured: up to 0.8 %; the calibration comes from
     // hand-held quasi-static sets whose tremor biases the accelerometer scale slightly)
     for (name, g) in statics {
-        assert!((g - 1.0).abs() < 0.02, "{name}: {g}");
+        assert!((g - 1.0).abs() < 0.015, "{name}: {g}");
     }
 }
 
@@ -250,6 +263,20 @@ fn magcal_spreads() -> Vec<(String, f64)> {
     assert!(o.status.success(), "magcal script failed: {}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     v["magcal_cv"].as_object().unwrap().iter().map(|(k, x)| (k.clone(), x.as_f64().unwrap())).collect()
+}
+
+/// One single-axis rotation alone covers too few directions: refused with the coverage reason.
+#[test]
+fn single_axis_rotation_alone_is_refused_for_coverage() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("z.mcap");
+    write_bag(&bag, &[recording("rotate-ccw-around-z-pointing-up")]);
+    let out = dir.path().join("out");
+    let o = run_bag(&bag, &out, &["detection_preset:=hand_held"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("not observable") && stderr.contains("magnetometer directions span only"), "{stderr}");
+    assert!(!out.join("result.json").exists());
 }
 
 #[test]
