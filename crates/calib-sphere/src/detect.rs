@@ -18,7 +18,7 @@ use crate::conic::{
     self, ContourRansacConfig, Ellipse, angular_coverage, ransac_sphere_contour, sampson_distance, sphere_conic_pixel,
 };
 use crate::error::SphereError;
-use crate::image::{GreyImage, Image, Mask, canny, colour_mask, connected_components, convex_hull_area};
+use crate::image::{GreyImage, Image, Mask, canny_from_gradients, colour_mask, connected_components, convex_hull_area};
 
 /// Settings of the image detector. Units are in the names.
 #[derive(Clone, Debug, PartialEq)]
@@ -395,12 +395,13 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
     let k = ((cfg.canny_high_percentile / 100.0) * (n - 1) as f64) as usize;
     let (_, hi, _) = mags.select_nth_unstable_by(k.min(n - 1), |a, b| a.total_cmp(b));
     let high = hi.max(4.0);
-    let edges = canny(grey, high * cfg.canny_low_ratio as f32, high);
+    let edges = canny_from_gradients(grey.width, grey.height, &gx, &gy, high * cfg.canny_low_ratio as f32, high);
     let (w, h) = (grey.width, grey.height);
     // Hough gradient voting on a half-resolution accumulator.
     let scale = 2usize;
     let (aw, ah) = (w / scale + 1, h / scale + 1);
-    let mut acc = vec![0f32; aw * ah];
+    // Integer vote counts (exact; an integer read-modify-write is cheaper than a float one).
+    let mut acc = vec![0u32; aw * ah];
     let r_lo = (0.8 * rho.0).max(3.0);
     let r_hi = (1.2 * rho.1).max(r_lo + 1.0);
     // Large textured images: every `stride`-th edge pixel votes (a ball's rim still casts
@@ -412,15 +413,21 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
             continue;
         }
         let (dx, dy) = (e.gx as f64 / g, e.gy as f64 / g);
+        let (ex, ey) = (e.x as f64, e.y as f64);
+        let (wf, hf) = (w as f64, h as f64);
         for sign in [-1.0, 1.0] {
+            let (sx, sy) = (sign * dx, sign * dy);
             let mut r = r_lo;
             while r <= r_hi {
-                let x = e.x as f64 + sign * dx * r;
-                let y = e.y as f64 + sign * dy * r;
-                if x >= 0.0 && y >= 0.0 && x < w as f64 && y < h as f64 {
-                    let (ax, ay) = (x as usize / scale, y as usize / scale);
-                    acc[ay * aw + ax] += 1.0;
+                let x = ex + sx * r;
+                let y = ey + sy * r;
+                // The ray starts inside the (convex) image and its rounded coordinates are
+                // monotonic in r: once outside, every further step is outside too.
+                if !(x >= 0.0 && y >= 0.0 && x < wf && y < hf) {
+                    break;
                 }
+                let (ax, ay) = (x as usize / scale, y as usize / scale);
+                acc[ay * aw + ax] += 1;
                 r += scale as f64;
             }
         }
@@ -428,16 +435,16 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
     // Seeds: greedy maxima with suppression of a radius rho_min / 2.
     let supp = ((0.5 * rho.0) / scale as f64).max(2.0) as isize;
     let mut seeds: Vec<Vector2<f64>> = Vec::new();
-    let mut order: Vec<usize> = (0..acc.len()).filter(|&i| acc[i] > 0.0).collect();
-    order.sort_unstable_by(|&a, &b| acc[b].total_cmp(&acc[a]));
-    let best = order.first().map(|&i| acc[i]).unwrap_or(0.0);
+    let mut order: Vec<usize> = (0..acc.len()).filter(|&i| acc[i] > 0).collect();
+    order.sort_unstable_by(|&a, &b| acc[b].cmp(&acc[a]));
+    let best = order.first().map(|&i| acc[i] as f32).unwrap_or(0.0);
     let mut taken = vec![false; acc.len()];
     // Raw seeds: more accumulator maxima than will be evaluated; textured backgrounds (brick
     // walls) pile up votes without forming a circle, so the seeds are re-ranked below by how
     // much of a circle of one radius their edges form.
     let raw_limit = (6 * cfg.max_seeds).max(24);
     for &i in &order {
-        if seeds.len() >= raw_limit || acc[i] < 0.1 * best {
+        if seeds.len() >= raw_limit || (acc[i] as f32) < 0.1 * best {
             break;
         }
         if taken[i] {
@@ -470,6 +477,10 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
         let lo = edges.partition_point(|e| (e.y as f64) < seed.y - r_hi);
         let hi = edges.partition_point(|e| (e.y as f64) <= seed.y + r_hi);
         for e in &edges[lo..hi] {
+            // Cheap exact pre-test: a column offset beyond r_hi means r > r_hi.
+            if (e.x as f64 - seed.x).abs() > r_hi {
+                continue;
+            }
             let d = Vector2::new(e.x as f64 - seed.x, e.y as f64 - seed.y);
             let r = d.norm();
             if r > r_hi || r < 0.3 * r_lo {

@@ -123,26 +123,31 @@ impl GreyImage {
         kernel.iter_mut().for_each(|k| *k /= s);
         let (w, h) = (self.width, self.height);
         let r = radius as usize;
-        // Separable passes over edge-replicated (clamped) padded lines.
+        // Separable passes over edge-replicated (clamped) rows. Both passes accumulate the
+        // kernel taps in the same order as a per-pixel dot product (bit-identical results) but
+        // sweep whole rows per tap, which is cache friendly and vectorises.
         let mut tmp = vec![0f32; w * h];
-        let mut line = vec![0f32; w.max(h) + 2 * r];
+        let mut line = vec![0f32; w + 2 * r];
         for y in 0..h {
             let row = &self.data[y * w..(y + 1) * w];
-            for i in 0..w + 2 * r {
-                line[i] = row[i.saturating_sub(r).min(w - 1)];
+            for (i, l) in line.iter_mut().enumerate() {
+                *l = row[i.saturating_sub(r).min(w - 1)];
             }
             let dst = &mut tmp[y * w..(y + 1) * w];
-            for (x, d) in dst.iter_mut().enumerate() {
-                *d = kernel.iter().zip(&line[x..x + 2 * r + 1]).map(|(k, v)| k * v).sum();
+            for (k, &kv) in kernel.iter().enumerate() {
+                for (d, &v) in dst.iter_mut().zip(&line[k..k + w]) {
+                    *d += kv * v;
+                }
             }
         }
         let mut out = vec![0f32; w * h];
-        for x in 0..w {
-            for i in 0..h + 2 * r {
-                line[i] = tmp[i.saturating_sub(r).min(h - 1) * w + x];
-            }
-            for y in 0..h {
-                out[y * w + x] = kernel.iter().zip(&line[y..y + 2 * r + 1]).map(|(k, v)| k * v).sum();
+        for y in 0..h {
+            let dst = &mut out[y * w..(y + 1) * w];
+            for (k, &kv) in kernel.iter().enumerate() {
+                let sy = (y + k).saturating_sub(r).min(h - 1);
+                for (d, &v) in dst.iter_mut().zip(&tmp[sy * w..(sy + 1) * w]) {
+                    *d += kv * v;
+                }
             }
         }
         GreyImage { width: w, height: h, data: out }
@@ -190,9 +195,13 @@ pub struct EdgePixel {
 /// Canny edges: non-maximum suppression along the quantised gradient direction, then
 /// hysteresis between `low` and `high` (gradient magnitude, grey levels per pixel).
 pub fn canny(img: &GreyImage, low: f32, high: f32) -> Vec<EdgePixel> {
-    let (w, h) = (img.width, img.height);
     let (gx, gy) = img.sobel();
-    let mag: Vec<f32> = gx.iter().zip(&gy).map(|(a, b)| (a * a + b * b).sqrt()).collect();
+    canny_from_gradients(img.width, img.height, &gx, &gy, low, high)
+}
+
+/// [`canny`] on precomputed Sobel gradients (`gx`, `gy` of a `w x h` image, row-major).
+pub fn canny_from_gradients(w: usize, h: usize, gx: &[f32], gy: &[f32], low: f32, high: f32) -> Vec<EdgePixel> {
+    let mag: Vec<f32> = gx.iter().zip(gy).map(|(a, b)| (a * a + b * b).sqrt()).collect();
     // 0 = suppressed, 1 = weak, 2 = strong
     let mut state = vec![0u8; w * h];
     for y in 1..h.saturating_sub(1) {
@@ -268,25 +277,30 @@ impl Mask {
             && self.data[y as usize * self.width + x as usize]
     }
 
+    /// 3x3 erosion / dilation (pixels outside the mask count as off), as two exact separable
+    /// 1x3 passes: a row pass then a column pass.
     fn morph(&self, dilate: bool) -> Mask {
-        let mut out = vec![false; self.data.len()];
-        for y in 0..self.height as isize {
-            for x in 0..self.width as isize {
-                let mut v = !dilate;
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let n = self.get(x + dx, y + dy);
-                        if dilate {
-                            v |= n;
-                        } else {
-                            v &= n;
-                        }
-                    }
-                }
-                out[y as usize * self.width + x as usize] = v;
+        let (w, h) = (self.width, self.height);
+        let op = |a: bool, b: bool| if dilate { a | b } else { a & b };
+        let mut tmp = vec![false; w * h];
+        for y in 0..h {
+            let row = &self.data[y * w..(y + 1) * w];
+            let dst = &mut tmp[y * w..(y + 1) * w];
+            for x in 0..w {
+                let l = if x > 0 { row[x - 1] } else { false };
+                let r = if x + 1 < w { row[x + 1] } else { false };
+                dst[x] = op(op(l, row[x]), r);
             }
         }
-        Mask { width: self.width, height: self.height, data: out }
+        let mut out = vec![false; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let u = if y > 0 { tmp[(y - 1) * w + x] } else { false };
+                let d = if y + 1 < h { tmp[(y + 1) * w + x] } else { false };
+                out[y * w + x] = op(op(u, tmp[y * w + x]), d);
+            }
+        }
+        Mask { width: w, height: h, data: out }
     }
 
     /// 3x3 opening followed by 3x3 closing.
@@ -427,6 +441,15 @@ pub fn colour_mask(img: &Image, hue_deg: f64, hue_window_deg: f64, s_min: f64, v
             .data
             .chunks_exact(3)
             .map(|p| {
+                // Cheap rejection on saturation and value first (exactly those of rgb_to_hsv);
+                // the hue is only computed for the few pixels that pass.
+                let (r, g, b) = (p[0] as f64 / 255.0, p[1] as f64 / 255.0, p[2] as f64 / 255.0);
+                let max = r.max(g).max(b);
+                let min = r.min(g).min(b);
+                let s = if max > 0.0 { (max - min) / max } else { 0.0 };
+                if !(s > s_min && max > v_min) {
+                    return false;
+                }
                 let (h, s, v) = rgb_to_hsv(p[0], p[1], p[2]);
                 let dh = (h - hue_deg + 180.0).rem_euclid(360.0) - 180.0;
                 dh.abs() <= hue_window_deg && s > s_min && v > v_min
