@@ -1,6 +1,7 @@
 //! Line-segment detector after LSD (von Gioi et al., IPOL 2012): gradient level-line field,
 //! pseudo-ordered region growing with an angle tolerance, rectangle approximation, density
 //! refinement and a-contrario validation (NFA = N_tests · B(n, k, p) < 10^ε).
+use calib_core::stats::ln_gamma;
 use nalgebra::Vector2;
 
 use super::{GrayImage, Segment};
@@ -129,28 +130,6 @@ fn region_to_rect(reg: &[usize], mag: &[f32], w: usize, reg_angle: f64, prec: f6
         wmax = wmax.max(ww);
     }
     Rect { c, dir, theta, lmin, lmax, wmin, wmax, prec }
-}
-
-/// ln Γ(x), Lanczos (g = 7, n = 9).
-fn ln_gamma(x: f64) -> f64 {
-    const C: [f64; 9] = [
-        0.999_999_999_999_809_9,
-        676.520_368_121_885_1,
-        -1_259.139_216_722_402_8,
-        771.323_428_777_653_1,
-        -176.615_029_162_140_6,
-        12.507_343_278_686_905,
-        -0.138_571_095_265_720_12,
-        9.984_369_578_019_572e-6,
-        1.505_632_735_149_311_6e-7,
-    ];
-    let x = x - 1.0;
-    let mut a = C[0];
-    let t = x + 7.5;
-    for (i, c) in C.iter().enumerate().skip(1) {
-        a += c / (x + i as f64);
-    }
-    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
 }
 
 /// log10 of the number of false alarms of `k` aligned pixels among `n` at precision `p`.
