@@ -7,11 +7,18 @@
 //!   fields, N = 1 and 16 views, 1 degree noise and 10 % outliers;
 //! - sphere image detection: ours (sphere-contour fit with its checks) against OpenCV's
 //!   `HoughCircles` + `fitEllipse` on the eight real SphereCalib C1 images (1280x1024), with the
-//!   centres of both for comparison.
+//!   centres of both for comparison;
+//! - multi-LiDAR static overlap on the real OpenCalib rig (three LiDARs, three road scenes, each
+//!   calibrated on its own): our `multilidar_calibrator` (built in the same profile first) against
+//!   Open3D 0.19 point-to-plane ICP and Generalized ICP, started from upstream's guess and from
+//!   our result, scored by one residual (point-to-plane over pairs within 0.5 m, Open3D) and by
+//!   the spread between scenes.
 //!
 //! Run it on one core so that both sides get the same CPU (Python's BLAS threads are limited to
 //! one as well):
-//! `ARBICALIB_PYTHON=.venv/bin/python taskset -c 0 cargo bench -p arbicalib-tests --bench peers`
+//! `cargo build --release -p multilidar_calibrator && ARBICALIB_PYTHON=.venv/bin/python taskset -c 0 cargo bench -p arbicalib-tests --bench peers`
+//! (Open3D is not in `.ci/requirements.txt`: `.venv/bin/pip install open3d==0.19.0`; it needs
+//! the system's libusb-1.0-0.) A filter argument runs one part: `-- multilidar`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -180,6 +187,172 @@ fn sphere() {
     println!("| all 8 | {:.0} | | {:.0} | | |", sum_ours * 1e3, sum_theirs * 1e3);
 }
 
+/// `T` as 16 row-major numbers.
+fn rows(t: &nalgebra::Isometry3<f64>) -> Vec<f64> {
+    let m = t.to_homogeneous();
+    (0..4).flat_map(|r| (0..4).map(move |c| m[(r, c)])).collect()
+}
+
+fn iso_rows(v: &[f64]) -> nalgebra::Isometry3<f64> {
+    let m = nalgebra::Matrix4::from_row_slice(v);
+    let r = nalgebra::Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        nalgebra::UnitQuaternion::from_rotation_matrix(&r),
+    )
+}
+
+/// Largest rotation (deg) and translation (cm) difference between scenes, per sensor.
+fn spread(per_scene: &[Vec<nalgebra::Isometry3<f64>>], s: usize) -> (f64, f64) {
+    let mut w = (0.0f64, 0.0f64);
+    for a in 0..per_scene.len() {
+        for b in a + 1..per_scene.len() {
+            let d = per_scene[a][s].inverse() * per_scene[b][s];
+            w.0 = w.0.max(d.rotation.angle().to_degrees());
+            w.1 = w.1.max((per_scene[a][s].translation.vector - per_scene[b][s].translation.vector).norm() * 100.0);
+        }
+    }
+    w
+}
+
+fn multilidar() {
+    use calib_bag::{BagReader, BagWriter, Qos, ReadOptions, WriteOptions};
+    let data = shared().join("data/opencalib_lidar2lidar");
+    let src = data.join("mcap_auto_calib_3scenes/mcap_auto_calib_3scenes.mcap");
+    let exe = std::env::current_exe().unwrap();
+    let node = exe.parent().and_then(Path::parent).unwrap().join("multilidar_calibrator");
+    assert!(node.is_file(), "{} not built: cargo build --release -p multilidar_calibrator first", node.display());
+    let dir = tempfile::tempdir().unwrap();
+    let scenes = ["0001", "0002", "0003"];
+    let mut ours: Vec<Vec<nalgebra::Isometry3<f64>>> = Vec::new();
+    let mut ours_s = Vec::new();
+    let mut starts = serde_json::Map::new();
+    for (k, scene) in scenes.iter().enumerate() {
+        // scene k = the k-th message of every topic
+        let bag = dir.path().join(format!("scene{k}.mcap"));
+        let mut r = BagReader::open(&src, ReadOptions::default()).unwrap();
+        let mut w = BagWriter::create(&bag, WriteOptions::default()).unwrap();
+        let mut seen = std::collections::BTreeMap::<String, usize>::new();
+        while let Some(m) = r.next() {
+            let m = m.unwrap();
+            let n = seen.entry(m.channel.topic.clone()).or_default();
+            if *n == k {
+                w.add_topic(&m.channel.topic, &m.channel.type_name, Qos::SENSOR).unwrap();
+                w.write_raw(&m.channel.topic, m.log_time, m.publish_time, m.data).unwrap();
+            }
+            *n += 1;
+        }
+        w.finish().unwrap();
+        let out = dir.path().join(format!("out{k}"));
+        let t = Instant::now();
+        let o = Command::new(&node)
+            .args(["--no-progress", "--bag"])
+            .arg(&bag)
+            .arg("--output-dir")
+            .arg(&out)
+            .args(["--ros-args", "--params-file"])
+            .arg(root().join("config/multilidar_calibrator_opencalib.yaml"))
+            .output()
+            .unwrap();
+        ours_s.push(t.elapsed().as_secs_f64());
+        assert!(o.status.success(), "scene {scene}: {}", String::from_utf8_lossy(&o.stderr));
+        let ex: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("extrinsics.json")).unwrap()).unwrap();
+        let sensors: Vec<nalgebra::Isometry3<f64>> = ex["sensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| {
+                let v = |key: &str| -> Vec<f64> {
+                    s[key].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+                };
+                let (t, q) = (v("xyz_rpy_deg"), v("quaternion_xyzw"));
+                nalgebra::Isometry3::from_parts(
+                    nalgebra::Translation3::new(t[0], t[1], t[2]),
+                    nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[3], q[0], q[1], q[2])),
+                )
+            })
+            .collect();
+        let mut m = serde_json::Map::new();
+        for s in 1..3 {
+            m.insert(s.to_string(), serde_json::json!(rows(&sensors[s])));
+        }
+        starts.insert(scene.to_string(), serde_json::Value::Object(m));
+        ours.push(sensors);
+    }
+    let starts_file = dir.path().join("starts.json");
+    std::fs::write(&starts_file, serde_json::to_vec(&serde_json::Value::Object(starts)).unwrap()).unwrap();
+    let theirs = peer(
+        "multilidar_open3d_icp.py",
+        &[data.join("lidar2lidar/auto_calib/data").display().to_string(), starts_file.display().to_string()],
+    );
+    println!(
+        "\n## multi-LiDAR static overlap, real OpenCalib rig, each scene on its own (left = 1, right = 2, to top)"
+    );
+    println!(
+        "our node, whole run per scene (bag read, 3 clouds, solve, files): {}",
+        ours_s.iter().map(|s| format!("{s:.2} s")).collect::<Vec<_>>().join(", ")
+    );
+    println!(
+        "| method | start | sensor | seconds per scene (mean) | point-to-plane RMS (m, per scene) | median abs (m) | spread between scenes | moved from ours |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for (method, start) in [
+        ("as_given", "ours"),
+        ("point_to_plane", "guess"),
+        ("gicp", "guess"),
+        ("point_to_plane", "ours"),
+        ("gicp", "ours"),
+    ] {
+        for s in 1..3usize {
+            let rowsel: Vec<&serde_json::Value> = scenes
+                .iter()
+                .filter_map(|sc| {
+                    theirs.iter().find(|v| {
+                        v["scene"].as_str() == Some(sc)
+                            && v["sensor"].as_u64() == Some(s as u64)
+                            && v["method"].as_str() == Some(method)
+                            && v["start"].as_str() == Some(start)
+                    })
+                })
+                .collect();
+            if rowsel.len() != scenes.len() {
+                continue;
+            }
+            let per_scene: Vec<Vec<nalgebra::Isometry3<f64>>> = rowsel
+                .iter()
+                .map(|v| {
+                    let t =
+                        iso_rows(&v["T"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>());
+                    vec![nalgebra::Isometry3::identity(), t.clone(), t]
+                })
+                .collect();
+            let (sr, st) = spread(&per_scene, s);
+            let moved = per_scene
+                .iter()
+                .zip(&ours)
+                .map(|(t, o)| (o[s].inverse() * t[s]).rotation.angle().to_degrees())
+                .fold(0.0f64, f64::max);
+            let secs = rowsel.iter().map(|v| v["seconds"].as_f64().unwrap_or(0.0)).sum::<f64>() / rowsel.len() as f64;
+            let f = |key: &str| {
+                rowsel
+                    .iter()
+                    .map(|v| format!("{:.3}", v[key].as_f64().unwrap_or(f64::NAN)))
+                    .collect::<Vec<_>>()
+                    .join(" / ")
+            };
+            let name = if method == "as_given" { "ours (arbicalib)" } else { method };
+            println!(
+                "| {name} | {start} | {s} | {} | {} | {} | {sr:.3} deg, {st:.1} cm | {} |",
+                if method == "as_given" { "-".to_string() } else { format!("{secs:.2}") },
+                f("rms_m"),
+                f("median_m"),
+                if method == "as_given" { "-".to_string() } else { format!("{moved:.3} deg") }
+            );
+        }
+    }
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; a filter argument picks one part.
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
@@ -189,5 +362,8 @@ fn main() {
     }
     if want("sphere") {
         sphere();
+    }
+    if want("multilidar") {
+        multilidar();
     }
 }
