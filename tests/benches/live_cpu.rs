@@ -14,15 +14,11 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    arbicalib_tests::workspace_root()
 }
 
 fn bin(name: &str) -> PathBuf {
-    // target/<profile>/deps/live_cpu-HASH -> target/<profile>/<name>
-    let exe = std::env::current_exe().unwrap();
-    let p = exe.parent().and_then(Path::parent).unwrap().join(name);
-    assert!(p.is_file(), "{} not built: cargo build --release -p {name} first", p.display());
-    p
+    arbicalib_tests::sibling_binary(name).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// (utime + stime seconds, peak RSS MiB) of a live process.

@@ -20,7 +20,7 @@
 //! (Open3D is not in `.ci/requirements.txt`: `.venv/bin/pip install open3d==0.19.0`; it needs
 //! the system's libusb-1.0-0.) A filter argument runs one part: `-- multilidar`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
@@ -32,7 +32,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    arbicalib_tests::workspace_root()
 }
 
 fn shared() -> PathBuf {
@@ -40,8 +40,7 @@ fn shared() -> PathBuf {
 }
 
 fn python() -> PathBuf {
-    // a relative path is taken from the repository root (cargo runs benches in the crate folder)
-    std::env::var_os("ARBICALIB_PYTHON").map(|p| root().join(p)).unwrap_or_else(|| root().join(".venv/bin/python"))
+    arbicalib_tests::python().unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Run a peer script, returning its JSON lines.
@@ -219,9 +218,7 @@ fn multilidar() {
     use calib_bag::{BagReader, BagWriter, Qos, ReadOptions, WriteOptions};
     let data = shared().join("data/opencalib_lidar2lidar");
     let src = data.join("mcap_auto_calib_3scenes/mcap_auto_calib_3scenes.mcap");
-    let exe = std::env::current_exe().unwrap();
-    let node = exe.parent().and_then(Path::parent).unwrap().join("multilidar_calibrator");
-    assert!(node.is_file(), "{} not built: cargo build --release -p multilidar_calibrator first", node.display());
+    let node = arbicalib_tests::sibling_binary("multilidar_calibrator").unwrap_or_else(|e| panic!("{e}"));
     let dir = tempfile::tempdir().unwrap();
     let scenes = ["0001", "0002", "0003"];
     let mut ours: Vec<Vec<nalgebra::Isometry3<f64>>> = Vec::new();

@@ -21,6 +21,22 @@ pub fn golden_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("golden")
 }
 
+/// A binary of the workspace built in the same profile as the running test or bench
+/// (`target/<profile>/deps/<test>-HASH` -> `target/<profile>/<name>`); `Err` says how to build it.
+pub fn sibling_binary(name: &str) -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| format!("current_exe: {e}"))?;
+    let dir = exe.parent().and_then(Path::parent).ok_or_else(|| format!("{} has no target folder", exe.display()))?;
+    let p = dir.join(name);
+    if p.is_file() {
+        Ok(p)
+    } else {
+        Err(format!(
+            "{} not built: build it in the same profile first (cargo build -p {name}, with --release for benches)",
+            p.display()
+        ))
+    }
+}
+
 /// The Python interpreter of the peer scripts: `$ARBICALIB_PYTHON`, else `<workspace>/.venv/bin/python`.
 /// `Err` carries a message telling how to create it; tests that need Python fail with it rather
 /// than skip.
@@ -29,8 +45,12 @@ pub fn python() -> Result<PathBuf, String> {
 }
 
 /// [`python`] with the value of `ARBICALIB_PYTHON` passed in.
+/// A relative path that does not exist from the current folder is taken from the workspace root
+/// (cargo runs tests and benches in their crate's folder; people type paths from the root).
 pub fn python_from(explicit: Option<PathBuf>) -> Result<PathBuf, String> {
-    let p = explicit.unwrap_or_else(|| workspace_root().join(".venv").join("bin").join("python"));
+    let p = explicit
+        .map(|p| if p.is_relative() && !p.is_file() { workspace_root().join(p) } else { p })
+        .unwrap_or_else(|| workspace_root().join(".venv").join("bin").join("python"));
     if p.is_file() {
         Ok(p)
     } else {

@@ -13,15 +13,11 @@ use std::process::Command;
 use serde_json::Value;
 
 fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    arbicalib_tests::workspace_root()
 }
 
 fn bin(name: &str) -> PathBuf {
-    // target/<profile>/deps/live_nodes-HASH -> target/<profile>/<name>
-    let exe = std::env::current_exe().unwrap();
-    let p = exe.parent().and_then(Path::parent).unwrap().join(name);
-    assert!(p.is_file(), "{} not built: run the workspace tests (cargo test --workspace)", p.display());
-    p
+    arbicalib_tests::sibling_binary(name).unwrap_or_else(|e| panic!("{e} (cargo test --workspace builds it)"))
 }
 
 fn python() -> Option<PathBuf> {
