@@ -18,7 +18,7 @@ use crate::conic::{
     self, ContourRansacConfig, Ellipse, angular_coverage, ransac_sphere_contour, sampson_distance, sphere_conic_pixel,
 };
 use crate::error::SphereError;
-use crate::image::{GreyImage, Image, Mask, canny_from_gradients, colour_mask, connected_components, convex_hull_area};
+use crate::image::{Image, LazyBlur, Mask, canny_from_gradients, colour_mask, connected_components, convex_hull_area};
 
 /// Settings of the image detector. Units are in the names.
 #[derive(Clone, Debug, PartialEq)]
@@ -325,6 +325,19 @@ struct Candidate {
     points: Vec<Vector2<f64>>,
     mask: Option<Mask>,
     route: Route,
+    /// Pixel size of the image level the points come from, px of the full image (1 or the
+    /// downsampling factor of the edge route's seed search).
+    quant_px: f64,
+}
+
+/// Smallest apparent radius (px of the downsampled image) the edge route's seed search is run
+/// at: the search runs on the image downsampled by the largest factor in {1, 2, 4} that keeps
+/// the smallest expected ball at least this large (a 12 px circle still has ~75 rim pixels).
+const MIN_SEED_RADIUS_PX: f64 = 12.0;
+
+/// Downsampling factor of the edge route's seed search for an expected radius range.
+fn seed_level(rho_min_px: f64) -> usize {
+    [4usize, 2].into_iter().find(|&s| rho_min_px / s as f64 >= MIN_SEED_RADIUS_PX).unwrap_or(1)
 }
 
 /// Expected apparent radius range (px) from the size prior.
@@ -380,12 +393,22 @@ fn colour_candidates(img: &Image, hue: f64, cfg: &DetectorConfig, rho: (f64, f64
         for &i in &comp.pixels {
             single.data[i] = true;
         }
-        out.push(Candidate { points: boundary, mask: Some(single), route: Route::Colour });
+        out.push(Candidate { points: boundary, mask: Some(single), route: Route::Colour, quant_px: 1.0 });
     }
     out
 }
 
-fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> Vec<Candidate> {
+/// Edge route: Canny + gradient Hough voting + circle scores on the grey version of `img`,
+/// downsampled by [`seed_level`] for speed (the search only has to find and rank seeds and
+/// coarse contour pixels; the contour itself is then measured on the full image).
+fn edge_candidates(img: &Image, cfg: &DetectorConfig, rho: (f64, f64)) -> Vec<Candidate> {
+    let level = seed_level(rho.0);
+    let lf = level as f64;
+    // Level pixel (i, j) is centred on full-image pixel ((i + 0.5) level - 0.5, ...).
+    let to_full = |x: f64, y: f64| Vector2::new((x + 0.5) * lf - 0.5, (y + 0.5) * lf - 0.5);
+    let rho = (rho.0 / lf, rho.1 / lf);
+    let grey = img.grey_downsampled(level).gaussian_blur(cfg.blur_sigma_px);
+    let grey = &grey;
     let (gx, gy) = grey.sobel();
     let mut mags: Vec<f32> = gx.iter().zip(&gy).map(|(a, b)| (a * a + b * b).sqrt()).collect();
     let n = mags.len();
@@ -460,7 +483,8 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
             }
         }
         let c = Vector2::new((ax as f64 + 0.5) * scale as f64, (ay as f64 + 0.5) * scale as f64);
-        if in_window(cfg, c.x, c.y) {
+        let cf = to_full(c.x, c.y);
+        if in_window(cfg, cf.x, cf.y) {
             seeds.push(c);
         }
     }
@@ -538,9 +562,12 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
         }
         let count = |o: &[bool; ANGLE_BINS]| o.iter().filter(|&&b| b).count() as f64 / ANGLE_BINS as f64;
         let score = count(&occ_pos).max(count(&occ_neg)) - count(&occ_in);
-        let pts: Vec<Vector2<f64>> =
-            radial.into_iter().filter(|(_, r, _)| *r > 0.6 * rs && *r < 1.4 * rs).map(|(p, _, _)| p).collect();
-        scored.push((score, Candidate { points: pts, mask: None, route: Route::Edges }));
+        let pts: Vec<Vector2<f64>> = radial
+            .into_iter()
+            .filter(|(_, r, _)| *r > 0.6 * rs && *r < 1.4 * rs)
+            .map(|(p, _, _)| to_full(p.x, p.y))
+            .collect();
+        scored.push((score, Candidate { points: pts, mask: None, route: Route::Edges, quant_px: lf }));
     }
     // Evaluate the `max_seeds` strongest accumulator maxima and the `max_seeds` best circle
     // scores (the two rankings fail differently: votes favour busy texture, the ring score can
@@ -564,7 +591,7 @@ fn edge_candidates(grey: &GreyImage, cfg: &DetectorConfig, rho: (f64, f64)) -> V
 /// Sub-pixel contour points: for each radial profile from the coarse ellipse centre, the
 /// maximum of the directional derivative within +-4 px of the coarse contour, refined by a
 /// parabola through its neighbours.
-fn subpixel_contour(imgs: &[GreyImage], e: &Ellipse, n_profiles: usize, min_contrast: f64) -> Vec<Vector2<f64>> {
+fn subpixel_contour(imgs: &mut [LazyBlur<'_>], e: &Ellipse, n_profiles: usize, min_contrast: f64) -> Vec<Vector2<f64>> {
     const HALF_PX: f64 = 4.0;
     const STEP_PX: f64 = 0.5;
     let ns = (2.0 * HALF_PX / STEP_PX) as usize + 1;
@@ -582,7 +609,7 @@ fn subpixel_contour(imgs: &[GreyImage], e: &Ellipse, n_profiles: usize, min_cont
         let mut ok = true;
         'samples: for i in 0..ns {
             let p = e.center + d * (s0 + i as f64 * STEP_PX);
-            for (c, img) in imgs.iter().enumerate() {
+            for (c, img) in imgs.iter_mut().enumerate() {
                 match img.bilinear(p.x, p.y) {
                     Some(val) => vals[c * ns + i] = val,
                     None => {
@@ -735,36 +762,39 @@ fn undistort(camera: &dyn CameraModel, k: &Matrix3<f64>, p: &Vector2<f64>) -> Op
 
 fn evaluate_candidate<R: Rng + ?Sized>(
     cand: &Candidate,
-    scalar: &[GreyImage],
+    scalar: &mut [LazyBlur<'_>],
     camera: &dyn CameraModel,
     cfg: &DetectorConfig,
     rng: &mut R,
 ) -> Result<ImageDetection, ImageRejection> {
-    let (w, h) = (scalar[0].width as f64, scalar[0].height as f64);
+    let (w, h) = (scalar[0].width() as f64, scalar[0].height() as f64);
     let m = cfg.border_margin_px;
     let inside = |p: &Vector2<f64>| p.x >= m && p.y >= m && p.x <= w - 1.0 - m && p.y <= h - 1.0 - m;
     let coarse: Vec<Vector2<f64>> = cand.points.iter().filter(|p| inside(p)).copied().collect();
-    if coarse.len() < cfg.min_edge_points {
-        return Err(ImageRejection::TooFewEdges { got: coarse.len(), min: cfg.min_edge_points });
+    // Candidates from a downsampled level have `quant_px` times fewer contour pixels.
+    let min_coarse = ((cfg.min_edge_points as f64 / cand.quant_px).ceil() as usize).max(6);
+    if coarse.len() < min_coarse {
+        return Err(ImageRejection::TooFewEdges { got: coarse.len(), min: min_coarse });
     }
     let pin = camera.pinhole();
     let k = Matrix3::new(pin.fx, 0.0, pin.cx, 0.0, pin.fy, pin.cy, 0.0, 0.0, 1.0);
     let f = 0.5 * (pin.fx + pin.fy);
     // Coarse stage: the sphere-specific 3-point RANSAC on the bearings of the candidate edge
-    // pixels (pixel-quantised, so a 2 px threshold), with the size prior on every draw.
+    // pixels (pixel-quantised, so a 2 px threshold, 1 px more per level pixel beyond the
+    // first), with the size prior on every draw.
     let rays: Vec<Vector3<f64>> =
         coarse.iter().map(|p| camera.lift(p)).collect::<Option<Vec<_>>>().ok_or(ImageRejection::CameraDomain)?;
     let ccfg = ContourRansacConfig {
         radius_m: cfg.radius_m,
         min_depth_m: 0.8 * cfg.min_depth_m,
         max_depth_m: 1.25 * cfg.max_depth_m,
-        inlier_rad: 2.0 / f,
+        inlier_rad: (1.0 + cand.quant_px).max(2.0) / f,
         iterations: 1500,
     };
     let cr = ransac_sphere_contour(&rays, &ccfg, rng).ok_or(ImageRejection::EllipseFitFailed)?;
     let coarse_inl: Vec<Vector2<f64>> = coarse.iter().zip(&cr.inliers).filter(|(_, b)| **b).map(|(p, _)| *p).collect();
-    if coarse_inl.len() < cfg.min_edge_points {
-        return Err(ImageRejection::TooFewEdges { got: coarse_inl.len(), min: cfg.min_edge_points });
+    if coarse_inl.len() < min_coarse {
+        return Err(ImageRejection::TooFewEdges { got: coarse_inl.len(), min: min_coarse });
     }
     // The profiles run in the distorted image: a direct ellipse fit of the distorted inliers,
     // or the undistorted contour of the coarse centre when that fit fails.
@@ -899,21 +929,20 @@ pub fn detect_sphere_candidates<R: Rng + ?Sized>(
         if !cands.is_empty() {
             // Contour positions from the colour gradient of the RGB channels (the saturation
             // channel is nonlinear in the blur mixture and biases the edge by ~0.2 px).
-            let chans: Vec<GreyImage> = img.channels().into_iter().map(|c| c.gaussian_blur(0.7)).collect();
+            let mut chans = LazyBlur::channels(img, 0.7);
             for cand in cands {
-                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rng));
+                results.push(evaluate_candidate(&cand, &mut chans, camera, cfg, rng));
             }
         }
     }
     let colour_found = results.iter().any(|r| r.is_ok());
     if cfg.use_edges && !colour_found {
-        let grey = img.grey().gaussian_blur(cfg.blur_sigma_px);
-        let cands = edge_candidates(&grey, cfg, rho);
+        let cands = edge_candidates(img, cfg, rho);
         if !cands.is_empty() {
-            let chans: Vec<GreyImage> =
-                img.channels().into_iter().map(|c| c.gaussian_blur(cfg.blur_sigma_px)).collect();
+            // Blurred lazily: the contour profiles read a thin annulus per candidate.
+            let mut chans = LazyBlur::channels(img, cfg.blur_sigma_px);
             for cand in cands {
-                results.push(evaluate_candidate(&cand, &chans, camera, cfg, rng));
+                results.push(evaluate_candidate(&cand, &mut chans, camera, cfg, rng));
             }
         }
     }

@@ -59,6 +59,35 @@ impl Image {
             .collect()
     }
 
+    /// [`Image::grey`] downsampled by `s` ([`GreyImage::downsample`]) in one pass, without the
+    /// full-resolution grey image.
+    pub fn grey_downsampled(&self, s: usize) -> GreyImage {
+        if s <= 1 {
+            return self.grey();
+        }
+        let (w, h) = (self.width / s, self.height / s);
+        let c = self.format.channels();
+        let mut data = vec![0f32; w * h];
+        let inv = 1.0 / (s * s) as f32;
+        for y in 0..h {
+            let dst = &mut data[y * w..(y + 1) * w];
+            for sy in y * s..(y + 1) * s {
+                let row = &self.data[sy * self.width * c..(sy * self.width + w * s) * c];
+                for (d, block) in dst.iter_mut().zip(row.chunks_exact(s * c)) {
+                    *d += match self.format {
+                        PixelFormat::Mono8 => block.iter().map(|&v| v as f32).sum::<f32>(),
+                        PixelFormat::Rgb8 => block
+                            .chunks_exact(3)
+                            .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
+                            .sum::<f32>(),
+                    };
+                }
+            }
+            dst.iter_mut().for_each(|d| *d *= inv);
+        }
+        GreyImage { width: w, height: h, data }
+    }
+
     /// Grey levels (0..255) as f32, Rec. 601 luma for RGB.
     pub fn grey(&self) -> GreyImage {
         let n = self.width * self.height;
@@ -116,13 +145,9 @@ impl GreyImage {
         if sigma_px <= 0.0 {
             return self.clone();
         }
-        let radius = (3.0 * sigma_px).ceil() as isize;
-        let mut kernel: Vec<f32> =
-            (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma_px * sigma_px)).exp() as f32).collect();
-        let s: f32 = kernel.iter().sum();
-        kernel.iter_mut().for_each(|k| *k /= s);
+        let kernel = gaussian_kernel(sigma_px);
         let (w, h) = (self.width, self.height);
-        let r = radius as usize;
+        let r = kernel.len() / 2;
         // Separable passes over edge-replicated (clamped) rows. Both passes accumulate the
         // kernel taps in the same order as a per-pixel dot product (bit-identical results) but
         // sweep whole rows per tap, which is cache friendly and vectorises.
@@ -177,6 +202,172 @@ impl GreyImage {
         }
         (gx, gy)
     }
+
+    /// Box-filter downsampling by an integer factor `s` (mean of each `s x s` block; the
+    /// incomplete last row / column of blocks is dropped). Pixel `(i, j)` of the result has its
+    /// centre at `((i + 0.5) s - 0.5, (j + 0.5) s - 0.5)` in this image.
+    pub fn downsample(&self, s: usize) -> GreyImage {
+        if s <= 1 {
+            return self.clone();
+        }
+        let (w, h) = (self.width / s, self.height / s);
+        let mut data = vec![0f32; w * h];
+        let inv = 1.0 / (s * s) as f32;
+        for y in 0..h {
+            let dst = &mut data[y * w..(y + 1) * w];
+            for sy in y * s..(y + 1) * s {
+                let row = &self.data[sy * self.width..sy * self.width + w * s];
+                for (d, block) in dst.iter_mut().zip(row.chunks_exact(s)) {
+                    *d += block.iter().sum::<f32>();
+                }
+            }
+            dst.iter_mut().for_each(|d| *d *= inv);
+        }
+        GreyImage { width: w, height: h, data }
+    }
+}
+
+/// A Gaussian-blurred view of one channel of an [`Image`] evaluated on demand, pixel by
+/// pixel, with caches of the row pass and of the result: the values are bit-identical to
+/// those of [`GreyImage::gaussian_blur`] of [`Image::channels`] (same taps, same summation
+/// order, same clamped borders), but only the pixels that are read are computed (the contour
+/// profiles read a thin annulus, a few percent of the image).
+#[derive(Clone, Debug)]
+pub struct LazyBlur<'a> {
+    data: &'a [u8],
+    stride: usize,
+    offset: usize,
+    width: usize,
+    height: usize,
+    kernel: Vec<f32>,
+    /// Row-pass values.
+    rows: TileCache,
+    /// Blurred values.
+    done: TileCache,
+}
+
+/// Dense f32 cache allocated in 16 x 16 tiles on first use; NaN = not computed (the blurred
+/// values of 8-bit data are never NaN).
+#[derive(Clone, Debug)]
+struct TileCache {
+    tiles_x: usize,
+    tiles: Vec<Option<Box<[f32]>>>,
+}
+
+const TILE: usize = 16;
+
+impl TileCache {
+    fn new(width: usize, height: usize) -> Self {
+        let tiles_x = width.div_ceil(TILE);
+        Self { tiles_x, tiles: vec![None; tiles_x * height.div_ceil(TILE)] }
+    }
+
+    fn slot(&mut self, x: usize, y: usize) -> &mut f32 {
+        let t = (y / TILE) * self.tiles_x + x / TILE;
+        let tile = self.tiles[t].get_or_insert_with(|| vec![f32::NAN; TILE * TILE].into_boxed_slice());
+        &mut tile[(y % TILE) * TILE + x % TILE]
+    }
+}
+
+impl<'a> LazyBlur<'a> {
+    /// Blur of channel `channel` of `img` with standard deviation `sigma_px` (kernel radius
+    /// 3 sigma; `<= 0`: none). A channel index beyond the image's channels reads the last one.
+    pub fn channel(img: &'a Image, channel: usize, sigma_px: f64) -> Self {
+        let stride = img.format.channels();
+        Self {
+            data: &img.data,
+            stride,
+            offset: channel.min(stride - 1),
+            width: img.width,
+            height: img.height,
+            kernel: gaussian_kernel(sigma_px),
+            rows: TileCache::new(img.width, img.height),
+            done: TileCache::new(img.width, img.height),
+        }
+    }
+
+    /// One lazily blurred view per channel of `img`.
+    pub fn channels(img: &'a Image, sigma_px: f64) -> Vec<Self> {
+        (0..img.format.channels()).map(|k| Self::channel(img, k, sigma_px)).collect()
+    }
+
+    /// Width, pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height, pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Row pass at pixel `(x, y)` (in range).
+    fn row_pass(&mut self, x: usize, y: usize) -> f32 {
+        let cached = *self.rows.slot(x, y);
+        if !cached.is_nan() {
+            return cached;
+        }
+        let r = self.kernel.len() / 2;
+        let base = y * self.width;
+        let mut hs = 0f32;
+        for (j, &kj) in self.kernel.iter().enumerate() {
+            let sx = (x + j).saturating_sub(r).min(self.width - 1);
+            hs += kj * self.data[(base + sx) * self.stride + self.offset] as f32;
+        }
+        *self.rows.slot(x, y) = hs;
+        hs
+    }
+
+    /// Blurred value at integer pixel (clamped to the border).
+    pub fn at(&mut self, x: isize, y: isize) -> f32 {
+        let (w, h) = (self.width, self.height);
+        let xc = x.clamp(0, w as isize - 1) as usize;
+        let yc = y.clamp(0, h as isize - 1) as usize;
+        let cached = *self.done.slot(xc, yc);
+        if !cached.is_nan() {
+            return cached;
+        }
+        let r = self.kernel.len() / 2;
+        let mut acc = 0f32;
+        for k in 0..self.kernel.len() {
+            let sy = (yc + k).saturating_sub(r).min(h - 1);
+            acc += self.kernel[k] * self.row_pass(xc, sy);
+        }
+        *self.done.slot(xc, yc) = acc;
+        acc
+    }
+
+    /// Bilinear sample of the blurred image at a sub-pixel position; `None` outside the image
+    /// (same arithmetic as [`GreyImage::bilinear`]).
+    pub fn bilinear(&mut self, u: f64, v: f64) -> Option<f64> {
+        let (w, h) = (self.width, self.height);
+        if !(u >= 0.0 && v >= 0.0 && u <= (w - 1) as f64 && v <= (h - 1) as f64) {
+            return None;
+        }
+        let x0 = u.floor() as isize;
+        let y0 = v.floor() as isize;
+        let fx = u - x0 as f64;
+        let fy = v - y0 as f64;
+        let a = self.at(x0, y0) as f64;
+        let b = self.at(x0 + 1, y0) as f64;
+        let c = self.at(x0, y0 + 1) as f64;
+        let d = self.at(x0 + 1, y0 + 1) as f64;
+        Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
+    }
+}
+
+/// Normalised Gaussian taps of standard deviation `sigma_px`, radius `ceil(3 sigma)`; `[1]`
+/// for `sigma_px <= 0`.
+fn gaussian_kernel(sigma_px: f64) -> Vec<f32> {
+    if sigma_px <= 0.0 {
+        return vec![1.0];
+    }
+    let radius = (3.0 * sigma_px).ceil() as isize;
+    let mut kernel: Vec<f32> =
+        (-radius..=radius).map(|i| (-(i * i) as f64 / (2.0 * sigma_px * sigma_px)).exp() as f32).collect();
+    let s: f32 = kernel.iter().sum();
+    kernel.iter_mut().for_each(|k| *k /= s);
+    kernel
 }
 
 /// One Canny edge pixel with its gradient.
@@ -549,6 +740,36 @@ mod tests {
         }
         let f = m.fill_holes();
         assert!(f.get(20, 20) && !f.get(2, 2));
+    }
+
+    #[test]
+    fn lazy_blur_matches_full_blur_and_downsample_averages() {
+        let (w, h) = (37, 23);
+        let data: Vec<u8> = (0..w * h * 3).map(|i| ((i * 7919) % 251) as u8).collect();
+        let img = Image::new(w, h, PixelFormat::Rgb8, data).unwrap();
+        let chans = img.channels();
+        for sigma in [0.0, 0.7, 1.2] {
+            for (k, ch) in chans.iter().enumerate() {
+                let full = ch.gaussian_blur(sigma);
+                let mut lazy = LazyBlur::channel(&img, k, sigma);
+                // Bit-identical, borders included.
+                for y in 0..h {
+                    for x in 0..w {
+                        assert_eq!(lazy.at(x as isize, y as isize), full.data[y * w + x], "{sigma} {x} {y}");
+                    }
+                }
+                assert_eq!(lazy.bilinear(3.3, 20.9), full.bilinear(3.3, 20.9));
+            }
+        }
+        let g = img.grey();
+        let d = g.downsample(4);
+        assert_eq!((d.width, d.height), (9, 5));
+        let mean: f32 =
+            (0..4).flat_map(|y| (4..8).map(move |x| (x, y))).map(|(x, y)| g.data[y * w + x]).sum::<f32>() / 16.0;
+        // Mean of the 4x4 block (1, 0); the one-pass version agrees to float rounding.
+        assert!((d.data[1] - mean).abs() < 1e-3, "{} {mean}", d.data[1]);
+        let d2 = img.grey_downsampled(4);
+        assert!(d.data.iter().zip(&d2.data).all(|(a, b)| (a - b).abs() < 1e-3));
     }
 
     #[test]

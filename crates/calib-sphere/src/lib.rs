@@ -41,6 +41,7 @@ pub mod conic;
 mod detect;
 mod error;
 mod extrinsic;
+mod hash;
 pub mod image;
 mod lidar;
 

@@ -4,9 +4,7 @@
 //! (spec A.4, "recommended robust alternative").
 //!
 //! Frame: the LiDAR frame of the cloud (REP-103, x forward). Units: m.
-use std::collections::HashMap as StdHashMap;
 use std::fmt;
-use std::hash::{BuildHasherDefault, Hasher};
 
 use calib_core::lm::{self, LeastSquaresProblem, LmConfig};
 use calib_core::robust::RobustLoss;
@@ -16,32 +14,7 @@ use rand::Rng;
 
 use crate::error::SphereError;
 
-/// A multiply-rotate hasher for the integer keys of the voxel / ray grids (SipHash, the
-/// default, was a quarter of the LiDAR detection time). Not DoS-resistant; keys are ours.
-#[derive(Default, Clone, Copy)]
-struct IntHasher(u64);
-
-impl Hasher for IntHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.write_u64(*b as u64);
-        }
-    }
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
-    }
-    fn write_i64(&mut self, v: i64) {
-        self.write_u64(v as u64);
-    }
-    fn write_usize(&mut self, v: usize) {
-        self.write_u64(v as u64);
-    }
-}
-
-type HashMap<K, V> = StdHashMap<K, V, BuildHasherDefault<IntHasher>>;
+type HashMap<K, V> = crate::hash::IntHashMap<K, V>;
 
 /// One LiDAR sweep. `ray_ids` (one per point), when given, identify the firing direction
 /// (beam x column for a spinning sensor, pixel index for a solid-state one); they let a
@@ -314,6 +287,21 @@ impl Grid {
         Self { cell, map }
     }
 
+    /// Indices of the points in the 27 cells around cell `k`, in the order [`Grid::within`]
+    /// visits them at a radius of one cell.
+    fn around(&self, k: Key, out: &mut Vec<usize>) {
+        out.clear();
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(v) = self.map.get(&(k.0 + dx, k.1 + dy, k.2 + dz)) {
+                        out.extend_from_slice(v);
+                    }
+                }
+            }
+        }
+    }
+
     /// Indices of points within `radius` of `c` (radius <= reach * cell).
     fn within(&self, points: &[Vector3<f64>], c: &Vector3<f64>, radius: f64, out: &mut Vec<usize>) {
         out.clear();
@@ -362,23 +350,30 @@ fn sor(points: &[Vector3<f64>], k: usize, ratio: f64, voxel: f64) -> Vec<bool> {
     // sparse (far) points; points without k neighbours there are kept (not judged).
     let cell = (4.0 * voxel).max(0.15);
     let grid = Grid::new(points, cell);
+    let mut cand = Vec::new();
     let mut buf = Vec::new();
+    let mut d: Vec<f64> = Vec::new();
     let mut mean_d = vec![f64::INFINITY; points.len()];
-    for (i, p) in points.iter().enumerate() {
-        let mut radius = cell;
-        for _ in 0..2 {
-            grid.within(points, p, radius, &mut buf);
-            if buf.len() > k {
-                break;
+    let r2 = cell * cell;
+    // Cell by cell: the 27 neighbouring cells are looked up once for all points of a cell
+    // (the same points, in the same order, as a radius query of one cell per point).
+    for (key, members) in &grid.map {
+        grid.around(*key, &mut cand);
+        for &i in members {
+            let p = points[i];
+            buf.clear();
+            buf.extend(cand.iter().copied().filter(|&j| (points[j] - p).norm_squared() <= r2));
+            if buf.len() <= k {
+                grid.within(points, &p, 2.0 * cell, &mut buf);
             }
-            radius *= 2.0;
+            d.clear();
+            d.extend(buf.iter().filter(|&&j| j != i).map(|&j| (points[j] - p).norm()));
+            if d.len() < k {
+                continue;
+            }
+            d.select_nth_unstable_by(k - 1, |a, b| a.total_cmp(b));
+            mean_d[i] = d[..k].iter().sum::<f64>() / k as f64;
         }
-        let mut d: Vec<f64> = buf.iter().filter(|&&j| j != i).map(|&j| (points[j] - p).norm()).collect();
-        if d.len() < k {
-            continue;
-        }
-        d.select_nth_unstable_by(k - 1, |a, b| a.total_cmp(b));
-        mean_d[i] = d[..k].iter().sum::<f64>() / k as f64;
     }
     let fin: Vec<f64> = mean_d.iter().copied().filter(|v| v.is_finite()).collect();
     if fin.is_empty() {
@@ -438,13 +433,20 @@ fn clusters(points: &[Vector3<f64>], tol: f64) -> Vec<Vec<usize>> {
         i
     }
     let grid = Grid::new(points, tol);
-    let mut buf = Vec::new();
-    for i in 0..n {
-        grid.within(points, &points[i], tol, &mut buf);
-        for &j in &buf {
-            let (a, b) = (find(&mut parent, i), find(&mut parent, j));
-            if a != b {
-                parent[a.max(b)] = a.min(b);
+    let mut cand = Vec::new();
+    let t2 = tol * tol;
+    // Cell by cell (one 27-cell lookup per cell); each pair is linked from its lower index.
+    for (key, members) in &grid.map {
+        grid.around(*key, &mut cand);
+        for &i in members {
+            for &j in &cand {
+                if j <= i || (points[j] - points[i]).norm_squared() > t2 {
+                    continue;
+                }
+                let (a, b) = (find(&mut parent, i), find(&mut parent, j));
+                if a != b {
+                    parent[a.max(b)] = a.min(b);
+                }
             }
         }
     }
@@ -665,11 +667,26 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
             continue;
         }
         let grid = Grid::new(&cpts, 2.0 * r);
+        // Both RANSAC queries (radius 2r and r + inlier <= 2r, grid cell 2r) scan the 27 cells
+        // around one cell: those candidate lists are gathered once per cell.
+        let mut around: HashMap<Key, Vec<usize>> = HashMap::default();
+        let mut query = |c: &Vector3<f64>, radius: f64, out: &mut Vec<usize>| {
+            let cand = around.entry(key_of(c, grid.cell)).or_insert_with_key(|k| {
+                let mut v = Vec::new();
+                grid.around(*k, &mut v);
+                v
+            });
+            let r2 = radius * radius;
+            out.clear();
+            out.extend(cand.iter().copied().filter(|&i| (cpts[i] - c).norm_squared() <= r2));
+        };
         let mut near = Vec::new();
         let mut best: Option<(usize, Vector3<f64>)> = None;
+        // No adaptive stopping here: the refinement keeps the RANSAC inlier set, and a cluster
+        // often holds the ball and its support, two structures of similar inlier fraction.
         for _ in 0..cfg.ransac_iterations {
             let a = cpts[rng.random_range(0..cpts.len())];
-            grid.within(&cpts, &a, 2.0 * r, &mut near);
+            query(&a, 2.0 * r, &mut near);
             if near.len() < 3 {
                 continue;
             }
@@ -678,7 +695,7 @@ pub fn detect_lidar_sphere<R: Rng + ?Sized>(
             let Some(center) = sphere_from_three_points(&a, &b, &c, r) else {
                 continue;
             };
-            grid.within(&cpts, &center, r + cfg.inlier_m, &mut near);
+            query(&center, r + cfg.inlier_m, &mut near);
             let count = near.iter().filter(|&&i| ((cpts[i] - center).norm() - r).abs() < cfg.inlier_m).count();
             if best.as_ref().is_none_or(|(bc, _)| count > *bc) {
                 best = Some((count, center));
