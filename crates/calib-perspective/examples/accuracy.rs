@@ -44,6 +44,7 @@ fn main() {
     ] {
         for n in [1usize, 5] {
             let (mut ev, mut eg, mut ek, mut it, mut sv) = (vec![], vec![], vec![], vec![], vec![]);
+            let (mut ee, mut wrong_basin, mut et, mut se) = (vec![], 0, vec![], vec![]);
             let mut fails = 0;
             for seed in 0..seeds {
                 let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -66,6 +67,22 @@ fn main() {
                     sv.push(un.vfov_rad.to_degrees());
                 }
                 ek.push((rep.estimate.distortion - sc.distortion()).abs());
+                if let Some(e) = rep.estimate.edge_vfov_rad {
+                    ee.push((e - sc.edge_vfov_rad()).abs().to_degrees());
+                }
+                if let Some(un) = &rep.uncertainty {
+                    se.push(un.edge_vfov_rad.to_degrees());
+                }
+                // The same fields solved from the ground truth: a lower cost there means the
+                // normal solve ended in a wrong basin; the same minimum means the error is the
+                // information limit of the fields.
+                let truth = cal.solve_from(sc.focal_px(), sc.distortion(), &sc.ups[..n]).unwrap();
+                if truth.final_cost < rep.final_cost * (1.0 - 1e-6) {
+                    wrong_basin += 1;
+                }
+                if let Some(v) = truth.estimate.vfov_rad {
+                    et.push((v - sc.vfov_rad()).abs().to_degrees());
+                }
                 it.push(rep.iterations as f64);
             }
             let succ = ev.iter().filter(|a| **a < 1.0).count();
@@ -82,6 +99,14 @@ fn main() {
                 pct(&mut ek, 0.5),
                 pct(&mut it, 0.5),
                 pct(&mut sv, 0.5)
+            );
+            println!(
+                "{:13}      edge-to-edge vfov err median {:.4}° p90 {:.4}° predicted sigma median {:.4}°; solved from the truth: vfov err median {:.4}°, lower cost than the normal solve in {wrong_basin}/{seeds}",
+                "",
+                pct(&mut ee.clone(), 0.5),
+                pct(&mut ee, 0.9),
+                pct(&mut se, 0.5),
+                pct(&mut et, 0.5)
             );
         }
     }

@@ -1,7 +1,7 @@
 //! Classical extraction on rendered Manhattan scenes (640x480, vfov 60°): per-frame focal,
 //! distortion and gravity, then the joint solve over the frames.
 //!
-//! `cargo run --profile test -p calib-perspective --example classical_demo -- [frames] [lambda] [segments|model] [seed]`
+//! `cargo run --profile test -p calib-perspective --example classical_demo -- [frames] [lambda] [segments|model] [seed] [alternation_tolerance]`
 //! (lambda: division parameter of the rendering camera; 0 renders and fits a pinhole).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
 use calib_core::camera::{Camera, Division, Pinhole, up_from_roll_pitch};
@@ -33,8 +33,15 @@ fn main() {
     } else {
         (Division { k_matrix: pin, lambda }.into(), FieldModel::Division)
     };
-    let cfg =
-        ClassicalConfig { model, estimate_distortion: lambda != 0.0, up_field: mode, ..ClassicalConfig::default() };
+    // Optional 5th argument: the alternation tolerance (0 runs every alternation round).
+    let tol: f64 = a.get(5).and_then(|s| s.parse().ok()).unwrap_or(ClassicalConfig::default().alternation_tolerance);
+    let cfg = ClassicalConfig {
+        model,
+        estimate_distortion: lambda != 0.0,
+        up_field: mode,
+        alternation_tolerance: tol,
+        ..ClassicalConfig::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap();
     let mut truth = Vec::new();

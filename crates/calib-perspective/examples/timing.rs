@@ -1,7 +1,7 @@
 //! CPU-time (not wall-time) measurement of one LM iteration, for loaded machines where
 //! criterion's wall-clock figures are inflated by other processes.
 //!
-//! `cargo run --release -p calib-perspective --example timing -- [views] [iterations] [pinhole|division] [solves]`
+//! `cargo run --release -p calib-perspective --example timing -- [views] [iterations] [pinhole|division|ucm|simple_radial] [solves] [per-view]`
 //!
 //! Single core: prefix `taskset -c 0` (the solver's thread count follows the affinity mask).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
@@ -23,12 +23,14 @@ fn main() {
     let mut a = std::env::args().skip(1);
     let n: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(16);
     let iters: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(20);
-    let division = a.next().as_deref() == Some("division");
+    let which = a.next().unwrap_or_default();
     let solves: usize = a.next().and_then(|s| s.parse().ok()).unwrap_or(1);
-    let (kind, model) = if division {
-        (FieldCameraKind::Division, FieldModel::Division)
-    } else {
-        (FieldCameraKind::Pinhole, FieldModel::Pinhole)
+    let per_view = a.next().as_deref() == Some("per-view");
+    let (kind, model) = match which.as_str() {
+        "division" => (FieldCameraKind::Division, FieldModel::Division),
+        "ucm" => (FieldCameraKind::Ucm, FieldModel::Ucm),
+        "simple_radial" => (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial),
+        _ => (FieldCameraKind::Pinhole, FieldModel::Pinhole),
     };
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     let sc = random_scene(kind, n, 640, 480, &mut rng);
@@ -54,6 +56,11 @@ fn main() {
         })
         .unwrap();
     }
+    if per_view {
+        // The session-3 kernels (one lift per pixel and view), for before/after figures.
+        cal.use_per_view_kernels();
+        println!("per-view kernels");
+    }
     let start = cal.lm_start().unwrap();
     let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
     let mut acc = 0.0;
@@ -74,6 +81,15 @@ fn main() {
     );
     // The fastest iteration is the least disturbed by other processes on a loaded machine.
     println!("  fastest iteration {:.2} ms wall, {:.1} ns per pixel", best * 1e3, best / px * 1e9);
+    // The solver's own loop: step + one linearisation of the candidate per iteration.
+    let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
+    let (_, ran) = cal.lm_iterations_from(&start, iters);
+    let (cpu, wall) = (cpu_seconds() - c0, t0.elapsed().as_secs_f64());
+    println!(
+        "  solver LM loop: {:.2} ms CPU ({:.2} ms wall) per iteration over {ran} iterations",
+        cpu / ran.max(1) as f64 * 1e3,
+        wall / ran.max(1) as f64 * 1e3
+    );
     let solves = solves.max(1);
     let (c0, t0) = (cpu_seconds(), std::time::Instant::now());
     let mut best = f64::INFINITY;

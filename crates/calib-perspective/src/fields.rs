@@ -50,6 +50,41 @@ pub(crate) struct Px {
     pub c_lat: f32,
 }
 
+/// A view's fields on the full field grid (structure of arrays, padded with zero-confidence
+/// pixels to a multiple of the kernel tile): every view of one field resolution has the same
+/// grid, so the shared-grid kernel computes the lift once for all of them.
+#[derive(Debug, Clone)]
+pub(crate) struct Dense {
+    /// Grid identity: field width, height, scale and principal point (bits).
+    pub key: (usize, usize, u64, u64, u64),
+    /// Offsets from the principal point, full-resolution pixels (as `Px::dx`, `Px::dy`).
+    pub dx: Vec<f32>,
+    pub dy: Vec<f32>,
+    /// Observed unit up, sin(latitude) and confidences (0 where masked or padding).
+    pub ux: Vec<f32>,
+    pub uy: Vec<f32>,
+    pub sl: Vec<f32>,
+    pub cu: Vec<f32>,
+    pub cl: Vec<f32>,
+}
+
+impl Dense {
+    fn new(key: (usize, usize, u64, u64, u64), n: usize) -> Self {
+        let n = n.div_ceil(crate::solver::TILE) * crate::solver::TILE;
+        let z = vec![0.0f32; n];
+        Self {
+            key,
+            dx: z.clone(),
+            dy: z.clone(),
+            ux: z.clone(),
+            uy: vec![-1.0; n],
+            sl: z.clone(),
+            cu: z.clone(),
+            cl: z,
+        }
+    }
+}
+
 /// A validated view.
 #[derive(Debug, Clone)]
 pub(crate) struct View {
@@ -65,6 +100,8 @@ pub(crate) struct View {
     pub has_latitude: bool,
     /// Floor of the view's own intrinsics σ (log f, k) for the streaming gate.
     pub sigma_floor: Option<[f64; 2]>,
+    /// The same pixels on the full grid, for the shared-grid kernel (`None`: use `px`).
+    pub dense: Option<Dense>,
 }
 
 /// Minimum usable pixels per view.
@@ -98,11 +135,16 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
     }
     let s = sx;
     let mut px = Vec::with_capacity(n);
+    let mut dense = Dense::new((f.width, f.height, s.to_bits(), c[0].to_bits(), c[1].to_bits()), n);
     let (mut non_finite, mut zero_confidence) = (0, 0);
     let mut has_latitude = false;
     for row in 0..f.height {
         for col in 0..f.width {
             let i = row * f.width + col;
+            let (dx, dy) =
+                ((s * col as f64 + (s - 1.0) / 2.0 - c[0]) as f32, (s * row as f64 + (s - 1.0) / 2.0 - c[1]) as f32);
+            dense.dx[i] = dx;
+            dense.dy[i] = dy;
             let [ux, uy] = f.up[i];
             let lat = f.latitude[i];
             let (mut cu, mut cl) = (f.up_confidence[i], f.latitude_confidence[i]);
@@ -128,14 +170,13 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
             has_latitude |= cl > 0.0;
             let (nx, ny) = if up_ok { (ux / norm, uy / norm) } else { (0.0, -1.0) };
             // Field pixel (row, col) has full-resolution centre (s·col + (s−1)/2, ...).
-            px.push(Px {
-                dx: (s * col as f64 + (s - 1.0) / 2.0 - c[0]) as f32,
-                dy: (s * row as f64 + (s - 1.0) / 2.0 - c[1]) as f32,
-                up: [nx, ny],
-                sin_lat: if lat_ok { lat.sin() } else { 0.0 },
-                c_up: cu,
-                c_lat: cl,
-            });
+            let p = Px { dx, dy, up: [nx, ny], sin_lat: if lat_ok { lat.sin() } else { 0.0 }, c_up: cu, c_lat: cl };
+            dense.ux[i] = p.up[0];
+            dense.uy[i] = p.up[1];
+            dense.sl[i] = p.sin_lat;
+            dense.cu[i] = p.c_up;
+            dense.cl[i] = p.c_lat;
+            px.push(p);
         }
     }
     if px.len() < MIN_PIXELS {
@@ -172,5 +213,6 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
         inflation,
         has_latitude,
         sigma_floor: obs.intrinsics_sigma_floor.filter(|f| f.iter().all(|v| v.is_finite() && *v >= 0.0)),
+        dense: Some(dense),
     })
 }

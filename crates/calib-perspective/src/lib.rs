@@ -183,8 +183,14 @@ pub struct Estimate {
     pub model: FieldModel,
     /// Focal length, full-resolution pixels; `None` when unobservable.
     pub focal_px: Option<f64>,
-    /// Vertical field of view `2·atan(H / 2f)`, radians; `None` when unobservable.
+    /// Vertical field of view `2·atan(H / 2f)`, radians; `None` when unobservable. For a
+    /// distorted model this is the focal length's pinhole equivalent, not the angle the image
+    /// spans (see `edge_vfov_rad`); for the UCM it inherits the strong f–ξ correlation.
     pub vfov_rad: Option<f64>,
+    /// Edge-to-edge vertical field of view: the angle between the rays of the top and bottom
+    /// image edges on the vertical through the principal point, radians (equal to `vfov_rad`
+    /// for the pinhole); `None` when unobservable.
+    pub edge_vfov_rad: Option<f64>,
     /// Distortion parameter (Brown k1, division λ or UCM ξ on normalised coordinates; 0 for
     /// the pinhole).
     pub distortion: f64,
@@ -203,6 +209,22 @@ impl Estimate {
     pub fn camera(&self) -> Option<Camera> {
         camera_of(self.model, self.focal_px?, self.distortion, self.principal_point).ok()
     }
+}
+
+/// Edge-to-edge vertical field of view of a model (see [`Estimate::edge_vfov_rad`]).
+pub fn edge_vfov(
+    model: FieldModel,
+    focal_px: f64,
+    distortion: f64,
+    principal_point: [f64; 2],
+    height: f64,
+) -> Option<f64> {
+    let cam = camera_of(model, focal_px, distortion, principal_point).ok()?;
+    let [cx, cy] = principal_point;
+    let a = cam.lift(&Vector2::new(cx, cy - height / 2.0))?;
+    let b = cam.lift(&Vector2::new(cx, cy + height / 2.0))?;
+    let v = (a.normalize().dot(&b.normalize())).clamp(-1.0, 1.0).acos();
+    v.is_finite().then_some(v)
 }
 
 fn camera_of(model: FieldModel, f: f64, k: f64, c: [f64; 2]) -> Result<Camera, Error> {
@@ -231,8 +253,10 @@ pub struct ViewStd {
 pub struct Uncertainty {
     /// σ of the focal length, pixels.
     pub focal_px: f64,
-    /// σ of the vertical field of view, radians.
+    /// σ of the vertical field of view `2·atan(H / 2f)`, radians.
     pub vfov_rad: f64,
+    /// σ of the edge-to-edge vertical field of view, radians.
+    pub edge_vfov_rad: f64,
     /// σ of the distortion parameter (0 for the pinhole).
     pub distortion: f64,
     /// Per view.
@@ -506,9 +530,43 @@ impl Calibrator {
         Ok(st.cost(&self.views, &st.apply(s0, &dg, dc)))
     }
 
+    /// `n` iterations of the solver's own LM loop from `start` (each: damped Schur step and
+    /// one linearisation of the candidate, whose cost comes with it), tolerances off; returns
+    /// the final cost and the iterations run. For benchmarks.
+    pub fn lm_iterations_from(&self, start: &LmStart, n: usize) -> (f64, usize) {
+        let st = Settings { cost_tolerance: 0.0, step_tolerance: 0.0, ..start.settings.clone() };
+        let (_, cost, it, _) = st.lm(&self.views, start.state.clone(), n, false);
+        (cost, it)
+    }
+
     /// [`Calibrator::lm_start`] then one [`Calibrator::lm_iteration_from`].
     pub fn lm_iteration(&self) -> Result<f64, Error> {
         self.lm_iteration_from(&self.lm_start()?)
+    }
+
+    /// Drop the full-grid copies of the views so that every pass runs the per-view kernels
+    /// (benchmarks compare them with the shared-grid kernel; results agree to rounding).
+    #[doc(hidden)]
+    pub fn use_per_view_kernels(&mut self) {
+        for v in &mut self.views {
+            v.dense = None;
+        }
+    }
+
+    /// Solve from a given start (focal length in pixels, distortion, unit up direction per
+    /// view): studies use it to start at the ground truth and tell a wrong basin of the
+    /// normal solve from the information limit of the fields.
+    pub fn solve_from(&self, focal_px: f64, distortion: f64, ups: &[Vector3<f64>]) -> Result<Report, Error> {
+        let (w, h) = self.image.ok_or(Error::NoViews)?;
+        if ups.len() != self.views.len() || !(focal_px.is_finite() && focal_px > 0.0) {
+            return Err(Error::InvalidConfig {
+                field: "solve_from",
+                value: ups.len() as f64,
+                why: "need one up direction per view and a finite positive focal length",
+            });
+        }
+        let s0 = solver::State { ups: ups.iter().map(|u| u.normalize()).collect(), l: focal_px.ln(), k: distortion };
+        solve_views(&self.cfg, &self.views, w, h, Some(s0), None, self.cfg.max_iterations)
     }
 
     /// Solve. `Err` only without views.
@@ -644,7 +702,7 @@ pub(crate) fn solve_views(
                     .iter()
                     .map(|v| {
                         let stride = (v.px.len() / MULTI_START_PIXELS).max(1);
-                        View { px: v.px.iter().step_by(stride).copied().collect(), ..v.clone() }
+                        View { px: v.px.iter().step_by(stride).copied().collect(), dense: None, ..v.clone() }
                     })
                     .collect();
                 let mut best: Option<(&'static str, State, f64)> = None;
@@ -715,9 +773,29 @@ fn finish(
                     }
                 })
                 .collect();
+            // σ of the edge vfov from the (ℓ, k) block and one-sided differences.
+            let edge_sigma = {
+                let e0 = edge_vfov(cfg.model, f, s.k, c, hh);
+                let dl = edge_vfov(cfg.model, (s.l + 1e-6).exp(), s.k, c, hh);
+                let dk = if p == 2 { edge_vfov(cfg.model, f, s.k + 1e-6, c, hh) } else { e0 };
+                match (e0, dl, dk) {
+                    (Some(e0), Some(dl), Some(dk)) => {
+                        let j = [(dl - e0) / 1e-6, (dk - e0) / 1e-6];
+                        let mut var = 0.0;
+                        for a in 0..p {
+                            for b in 0..p {
+                                var += j[a] * cov[(2 * n + a, 2 * n + b)] * j[b];
+                            }
+                        }
+                        var.max(0.0).sqrt()
+                    }
+                    _ => f64::NAN,
+                }
+            };
             Uncertainty {
                 focal_px: f * sl,
                 vfov_rad: dvfov_df.abs() * f * sl,
+                edge_vfov_rad: edge_sigma,
                 distortion: if p == 2 { cov[(2 * n + 1, 2 * n + 1)].max(0.0).sqrt() } else { 0.0 },
                 views: views_std,
                 covariance: cov,
@@ -734,6 +812,7 @@ fn finish(
             model: cfg.model,
             focal_px: focal_ok.then_some(f),
             vfov_rad: focal_ok.then_some(vfov),
+            edge_vfov_rad: if focal_ok { edge_vfov(cfg.model, f, s.k, c, hh) } else { None },
             distortion: if p == 2 { s.k } else { 0.0 },
             principal_point: c,
             image_width: w,

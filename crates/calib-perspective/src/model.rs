@@ -75,7 +75,7 @@ pub(crate) struct PixelField {
 
 /// Newton iterations of the Brown radius inverse; 5 reach 1e-12 inside 0.95 of the fold
 /// radius (spec §2.2), 8 leave margin.
-const BROWN_NEWTON_ITERATIONS: usize = 8;
+pub(crate) const BROWN_NEWTON_ITERATIONS: usize = 8;
 
 /// Pixels whose unnormalised up vector is shorter than this (normalised units) are dropped:
 /// the up direction is undefined at the images of zenith and nadir.

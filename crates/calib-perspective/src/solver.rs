@@ -4,11 +4,14 @@ use nalgebra::{DMatrix, Matrix2, Vector2, Vector3};
 
 use calib_core::robust::RobustLoss;
 
-use crate::fields::View;
+use crate::fields::{self, View};
 use crate::model::{FieldModel, UpFrame, eval_pixel};
 use crate::sphere::{sphere_plus, tangent_basis};
 
+mod grid_kernel;
 mod pinhole_kernel;
+
+pub(crate) use grid_kernel::TILE;
 
 /// Solver settings derived from the public config.
 #[derive(Debug, Clone)]
@@ -441,6 +444,28 @@ impl Settings {
     fn lin_views(&self, views: &[View], s: &State, jac: bool, meat: bool) -> Vec<ViewLin> {
         let pixels: usize = views.iter().map(|v| v.px.len()).sum();
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(views.len());
+        // The shared lift pays off from two views on; one view runs the per-view kernels.
+        if !meat && views.len() >= 2 && self.grid_pass(s).is_some() && views.iter().all(|v| v.dense.is_some()) {
+            if threads <= 1 || pixels < PARALLEL_MIN_PIXELS {
+                return self.lin_views_grid(views, &s.ups, s, jac);
+            }
+            let chunk = views.len().div_ceil(threads);
+            return std::thread::scope(|sc| {
+                let handles: Vec<_> = views
+                    .chunks(chunk)
+                    .zip(s.ups.chunks(chunk))
+                    .map(|(vs, us)| sc.spawn(move || self.lin_views_grid(vs, us, s, jac)))
+                    .collect();
+                let mut out = Vec::with_capacity(views.len());
+                for (h, (vs, us)) in handles.into_iter().zip(views.chunks(chunk).zip(s.ups.chunks(chunk))) {
+                    match h.join() {
+                        Ok(v) => out.extend(v),
+                        Err(_) => out.extend(self.lin_views_grid(vs, us, s, jac)),
+                    }
+                }
+                out
+            });
+        }
         if threads <= 1 || pixels < PARALLEL_MIN_PIXELS {
             return views.iter().zip(&s.ups).map(|(v, u)| self.lin_view(v, u, s.l, s.k, jac, meat)).collect();
         }
@@ -465,6 +490,77 @@ impl Settings {
             }
             out
         })
+    }
+
+    /// The shared-grid pass for the current loss, if it has one (Huber, trivial, Cauchy).
+    fn grid_pass(&self, s: &State) -> Option<(grid_kernel::GridPass, bool)> {
+        let (hk, cauchy_c, cauchy) = match self.loss {
+            RobustLoss::Huber { k } => (k, 1.0, false),
+            RobustLoss::Trivial => (f64::INFINITY, 1.0, false),
+            RobustLoss::Cauchy { c } => (f64::INFINITY, c, true),
+            RobustLoss::Tukey { .. } => return None,
+        };
+        let pass = grid_kernel::GridPass {
+            model: self.model,
+            inv_f: (-s.l).exp(),
+            k: if self.model == FieldModel::Pinhole { 0.0 } else { s.k },
+            iu2: 1.0 / (self.sigma_up * self.sigma_up),
+            il2: 1.0 / (self.sigma_lat * self.sigma_lat),
+            hk,
+            hk2: hk * hk,
+            cauchy_c,
+            out_up: 2.0 * self.loss.rho(2.0 / self.sigma_up),
+            out_lat: 2.0 * self.loss.rho(2.0 / self.sigma_lat),
+            use_up: self.use_up,
+            use_lat: self.use_lat,
+        };
+        Some((pass, cauchy))
+    }
+
+    /// Linearise views (each with `dense` data) with the shared-grid kernel: views with the
+    /// same grid share one lift per tile.
+    fn lin_views_grid(&self, views: &[View], ups: &[Vector3<f64>], s: &State, jac: bool) -> Vec<ViewLin> {
+        let Some((pass, cauchy)) = self.grid_pass(s) else {
+            return views.iter().zip(ups).map(|(v, u)| self.lin_view(v, u, s.l, s.k, jac, false)).collect();
+        };
+        let n = views.len();
+        let mut out: Vec<Option<ViewLin>> = vec![None; n];
+        for i in 0..n {
+            let Some(grid) = views[i].dense.as_ref() else { continue };
+            if out[i].is_some() {
+                continue;
+            }
+            let idx: Vec<usize> = (i..n)
+                .filter(|&j| out[j].is_none() && views[j].dense.as_ref().is_some_and(|d| d.key == grid.key))
+                .collect();
+            let frames: Vec<(&fields::Dense, UpFrame, nalgebra::Matrix3x2<f64>)> = idx
+                .iter()
+                .filter_map(|&j| {
+                    let b = tangent_basis(&ups[j]);
+                    Some((views[j].dense.as_ref()?, UpFrame::new(ups[j], &b), b))
+                })
+                .collect();
+            let fr: Vec<(&fields::Dense, UpFrame)> = frames.iter().map(|(d, f, _)| (*d, *f)).collect();
+            let sums = match (self.model == FieldModel::Pinhole, jac, cauchy) {
+                (true, true, false) => pass.run::<3, true, false>(grid, &fr),
+                (true, false, false) => pass.run::<3, false, false>(grid, &fr),
+                (true, true, true) => pass.run::<3, true, true>(grid, &fr),
+                (true, false, true) => pass.run::<3, false, true>(grid, &fr),
+                (false, true, false) => pass.run::<4, true, false>(grid, &fr),
+                (false, false, false) => pass.run::<4, false, false>(grid, &fr),
+                (false, true, true) => pass.run::<4, true, true>(grid, &fr),
+                (false, false, true) => pass.run::<4, false, true>(grid, &fr),
+            };
+            for ((&j, sm), (_, _, b)) in idx.iter().zip(sums).zip(&frames) {
+                let mut lin = ViewLin { cost: sm.cost, h: sm.h, g: sm.g, used: sm.used, ..ViewLin::default() };
+                self.add_up_prior::<4>(&views[j], &ups[j], b, jac, false, &mut lin);
+                out[j] = Some(lin);
+            }
+        }
+        out.into_iter()
+            .zip(views.iter().zip(ups))
+            .map(|(o, (v, u))| o.unwrap_or_else(|| self.lin_view(v, u, s.l, s.k, jac, false)))
+            .collect()
     }
 
     pub fn build(&self, views: &[View], s: &State, meat: bool) -> (f64, Vec<ViewLin>) {
@@ -731,6 +827,71 @@ mod tests {
                                     assert!(close(a.g[r], b.g[r]), "{model:?} {loss:?} g[{r}]");
                                     for c in 0..4 {
                                         assert!(close(a.h[r][c], b.h[r][c]), "{model:?} {loss:?} h[{r}][{c}]");
+                                    }
+                                }
+                                compared += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert_eq!(compared, 4 * 3 * 3 * 2 * 2 * 2);
+    }
+
+    /// The shared-grid kernel gives the generic kernel's sums up to reassociation: the sums
+    /// run in another order (lanes, tiles), which changes each by at most ~n·ε·Σ|terms|
+    /// (n = 1200 pixels, ε = 1.1e-16). Σ|terms| is bounded by √(h_rr h_cc) for h and by
+    /// √(h_rr · 2·cost) for g (Cauchy–Schwarz), so 1e-10 of those bounds leaves a margin of
+    /// ~100 over the worst case and catches any formula error.
+    #[test]
+    fn grid_kernel_matches_the_generic_kernel() {
+        let cases = [
+            (FieldCameraKind::Pinhole, FieldModel::Pinhole, 0.0),
+            (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial, -0.1),
+            (FieldCameraKind::Division, FieldModel::Division, -0.2),
+            (FieldCameraKind::Ucm, FieldModel::Ucm, 0.5),
+        ];
+        let losses = [RobustLoss::Huber { k: 1.0 }, RobustLoss::Trivial, RobustLoss::Cauchy { c: 3.0 }];
+        let mut compared = 0;
+        for (kind, model, k) in cases {
+            let vs = views(kind);
+            assert!(vs.iter().all(|v| v.dense.is_some()));
+            for loss in losses {
+                for (use_up, use_lat) in [(true, true), (true, false), (false, true)] {
+                    let st = settings(model, loss, use_up, use_lat);
+                    let ups: Vec<Vector3<f64>> =
+                        (0..vs.len()).map(|i| up_from_roll_pitch(0.1 * i as f64 - 0.2, 0.3)).collect();
+                    for l in [200f64.ln(), 400f64.ln()] {
+                        let s = State { ups: ups.clone(), l, k };
+                        for jac in [false, true] {
+                            let got = st.lin_views_grid(&vs, &ups, &s, jac);
+                            for ((a, v), u) in got.iter().zip(&vs).zip(&ups) {
+                                let b = reference(&st, v, u, l, k, jac);
+                                assert_eq!(a.used, b.used, "{model:?} {loss:?}");
+                                let tol_c = 1e-10 * (1.0 + b.cost.abs());
+                                assert!(
+                                    (a.cost - b.cost).abs() <= tol_c,
+                                    "{model:?} {loss:?}: {} vs {}",
+                                    a.cost,
+                                    b.cost
+                                );
+                                for r in 0..4 {
+                                    let tol_g = 1e-10 * (1.0 + (b.h[r][r] * 2.0 * b.cost).abs().sqrt());
+                                    assert!(
+                                        (a.g[r] - b.g[r]).abs() <= tol_g,
+                                        "{model:?} {loss:?} g[{r}]: {} vs {}",
+                                        a.g[r],
+                                        b.g[r]
+                                    );
+                                    for c in 0..4 {
+                                        let tol_h = 1e-10 * (1.0 + (b.h[r][r] * b.h[c][c]).abs().sqrt());
+                                        assert!(
+                                            (a.h[r][c] - b.h[r][c]).abs() <= tol_h,
+                                            "{model:?} {loss:?} h[{r}][{c}]: {} vs {}",
+                                            a.h[r][c],
+                                            b.h[r][c]
+                                        );
                                     }
                                 }
                                 compared += 1;

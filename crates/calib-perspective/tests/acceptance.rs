@@ -11,9 +11,10 @@ use rand_chacha::ChaCha8Rng;
 
 const SEEDS: u64 = 3;
 
-/// Returns (vfov errors, per-view gravity errors, predicted σ_vfov), degrees, over the seeds.
-fn run(kind: FieldCameraKind, model: FieldModel, n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-    let (mut ev, mut eg, mut sv) = (vec![], vec![], vec![]);
+/// Returns (vfov errors, per-view gravity errors, predicted σ_vfov, edge-to-edge vfov
+/// errors), degrees, over the seeds.
+fn run(kind: FieldCameraKind, model: FieldModel, n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+    let (mut ev, mut eg, mut sv, mut ee) = (vec![], vec![], vec![], vec![]);
     for seed in 0..SEEDS {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         // Nested design: the N = 1 problem is the first view of the N = 5 problem.
@@ -26,24 +27,28 @@ fn run(kind: FieldCameraKind, model: FieldModel, n: usize) -> (Vec<f64>, Vec<f64
         let rep = cal.solve().unwrap();
         ev.push((rep.estimate.vfov_rad.unwrap() - sc.vfov_rad()).abs().to_degrees());
         sv.push(rep.uncertainty.unwrap().vfov_rad.to_degrees());
+        ee.push((rep.estimate.edge_vfov_rad.unwrap() - sc.edge_vfov_rad()).abs().to_degrees());
         for (v, u) in rep.estimate.views.iter().zip(&sc.ups) {
             eg.push(v.up_in_camera.dot(u).clamp(-1.0, 1.0).acos().to_degrees());
         }
     }
-    (ev, eg, sv)
+    (ev, eg, sv, ee)
 }
 
 /// `median_vfov_limit[i]` for N = 1 and N = 5.
 fn check(kind: FieldCameraKind, model: FieldModel, median_vfov_limit: [f64; 2]) {
     let (mut med, mut sig) = (vec![], vec![]);
     for (i, n) in [1, 5].into_iter().enumerate() {
-        let (mut ev, mut eg, sv) = run(kind, model, n);
+        let (mut ev, mut eg, sv, mut ee) = run(kind, model, n);
         assert!(ev.iter().all(|e| *e < 1.0), "{model:?} N={n}: vfov errors {ev:?}");
         assert!(eg.iter().all(|e| *e < 1.0), "{model:?} N={n}: gravity errors {eg:?}");
         let (mv, mg) = (median(&mut ev), median(&mut eg));
         // Limits of the issue; measured medians over 20 seeds are in the report.
         assert!(mv <= median_vfov_limit[i], "{model:?} N={n}: median vfov error {mv}°");
         assert!(mg <= 0.05, "{model:?} N={n}: median gravity error {mg}°");
+        // The angle the image spans, for every model (50-seed medians 0.009–0.035°).
+        let me = median(&mut ee);
+        assert!(me <= 0.05, "{model:?} N={n}: median edge-to-edge vfov error {me}°");
         med.push(mv);
         sig.push(sv);
     }
@@ -74,8 +79,12 @@ fn division_meets_acceptance() {
 
 #[test]
 fn ucm_meets_acceptance() {
-    // A single UCM view cannot reach 0.05°: f and ξ are strongly correlated and the
-    // predicted σ_vfov of one 80x60 view at this noise is 0.05–0.1° (20-seed median error
-    // ≈ 0.1°, see the report); 0.2° is about 2σ. Five views meet the issue's 0.05°.
+    // The focal-length vfov 2·atan(H/2f) of a single UCM view cannot reach 0.05°: f and ξ
+    // trade off (the centre focal is ≈ f/(1 + ξ)); its predicted σ for one 80x60 view at this
+    // noise is 0.05–0.2° (50-seed median error 0.090°; the spec's numpy prototype gets
+    // 0.133° on the same setup, scripts/perspective/ucm_proto_study.py), and starting at the
+    // ground truth ends in the same minimum, so this is the information in the fields, not a
+    // wrong basin. 0.2° is about 2σ. The angle the image spans (edge-to-edge vfov) is
+    // determined to 0.05° from one view (checked in `check`); five views meet 0.05° for both.
     check(FieldCameraKind::Ucm, FieldModel::Ucm, [0.2, 0.05]);
 }

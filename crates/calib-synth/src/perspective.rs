@@ -170,6 +170,21 @@ impl PerspectiveScene {
         2.0 * (self.image_height as f64 / (2.0 * self.focal_px())).atan()
     }
 
+    /// Edge-to-edge vertical field of view: the angle between the rays of the top and
+    /// bottom image edges on the vertical through the principal point, radians (the
+    /// angle the image spans; equal to [`Self::vfov_rad`] for the pinhole).
+    pub fn edge_vfov_rad(&self) -> f64 {
+        let c = self.camera.pinhole();
+        let h = self.image_height as f64;
+        match (
+            self.camera.lift(&Vector2::new(c.cx, c.cy - h / 2.0)),
+            self.camera.lift(&Vector2::new(c.cx, c.cy + h / 2.0)),
+        ) {
+            (Some(a), Some(b)) => a.normalize().dot(&b.normalize()).clamp(-1.0, 1.0).acos(),
+            _ => f64::NAN,
+        }
+    }
+
     /// The distortion parameter (0 for the pinhole).
     pub fn distortion(&self) -> f64 {
         match &self.camera {

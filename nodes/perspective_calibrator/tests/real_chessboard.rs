@@ -102,7 +102,8 @@ fn chessboard_views_give_the_opencv_focal_length_and_consistent_subsets() {
     eprintln!(
         "left, simple_radial, 13 views: f {f:.1} px, k1 {k:.3} over {used} views (OpenCV {f_ref:.1}, {k_ref:.3})\n{text}"
     );
-    // Measured: f 522.4 px (-2.6 %), k1 -0.262 over 6 keyframes. Bound: 5 % (the principal point
+    // Measured: f 527.7 px (-1.6 %), k1 -0.268 over 7 keyframes (of 13 frames: 4 rejected by the
+    // intrinsics gate, 1 up field only, 1 tracked). Bound: 5 % (the principal point
     // assumption alone moves f by a few percent on these tilted-board views) and 0.05 on k1.
     assert!((f / f_ref - 1.0).abs() < 0.05, "focal {f} vs OpenCV {f_ref}");
     assert!((k - k_ref).abs() < 0.05, "k1 {k} vs OpenCV {k_ref}");

@@ -106,8 +106,13 @@ pub struct ClassicalConfig {
     pub estimate_distortion: bool,
     /// σ of the weak prior that keeps a frame's distortion near the hint (or 0).
     pub distortion_prior_sigma: f64,
-    /// Rounds of "undistort segments, re-detect vanishing points, refine" (spec §6.2 a).
+    /// Rounds of "undistort segments, re-detect vanishing points, refine" (spec §6.2 a), at
+    /// most.
     pub alternations: usize,
+    /// The alternation stops early once a round's distortion differs from the one its
+    /// segments were undistorted with by less than this (normalised units; 0.001 moves the
+    /// corner of a 640x480, 60° image by about half a pixel).
+    pub alternation_tolerance: f64,
     /// Field resolution (the image is divided by this integer factor).
     pub field_scale: usize,
     /// Width of the density / up-field kernel as a fraction of max(W, H) (spec: 5–8 %).
@@ -150,6 +155,7 @@ impl Default for ClassicalConfig {
             estimate_distortion: false,
             distortion_prior_sigma: 0.15,
             alternations: 3,
+            alternation_tolerance: 1e-3,
             field_scale: 4,
             kernel_fraction: 0.06,
             latitude_confidence: 0.2,
@@ -751,6 +757,8 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
             _ => None,
         };
         let fu = f_cur.unwrap_or(1.0);
+        // Distortion the segments of this round were undistorted with (0: none).
+        let k_used = if cam.is_some() { k } else { 0.0 };
         let useg: Vec<Segment> = segs
             .iter()
             .map(|s| match (undistort(cam.as_ref(), &s.p0, &c, fu), undistort(cam.as_ref(), &s.p1, &c, fu)) {
@@ -768,10 +776,15 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
         if !ok {
             break;
         }
+        let settled = (rf.k - k_used).abs() < cfg.alternation_tolerance;
         k = rf.k;
         f_cur = Some(rf.frame.f);
         last_vps = vps;
         found = Some((rf, own));
+        if settled {
+            // Undistorting with this k again would find the same vanishing points.
+            break;
+        }
     }
     let s = cfg.field_scale.max(1);
     let (fw, fh) = (img.width / s, img.height / s);
