@@ -256,6 +256,8 @@ pub struct PerspectiveNode {
     pending: BTreeMap<i64, PartialFields>,
     last_image: Option<(i64, Pixels)>,
     keyframe_image: Option<(i64, Pixels)>,
+    /// Image size of the calibration last published (latched), until a reset withdraws it.
+    published: Option<(u32, u32)>,
     frames_used: u32,
     skipped: Vec<Skipped>,
     rejected: BTreeMap<String, u32>,
@@ -312,6 +314,7 @@ impl PerspectiveNode {
             pending: BTreeMap::new(),
             last_image: None,
             keyframe_image: None,
+            published: None,
             frames_used: 0,
             skipped: Vec::new(),
             rejected: BTreeMap::new(),
@@ -450,6 +453,9 @@ impl PerspectiveNode {
             };
             out.push(Outgoing::stream("~/gravity", &msg).map_err(|e| Rejection::new("encode", e.to_string()))?);
         }
+        if let FrameDecision::Reset { d2 } = res.decision {
+            self.withdraw(stamp, frame_id, d2, out)?;
+        }
         match res.decision {
             FrameDecision::Bootstrap | FrameDecision::Keyframe { .. } | FrameDecision::Reset { .. } => {
                 self.frames_used += 1;
@@ -486,6 +492,31 @@ impl PerspectiveNode {
                 Err(self.skip(stamp, None, Rejection::new("intrinsics_unobservable", reason)))
             }
         }
+    }
+
+    /// After a reset (the camera zoomed or refocused) the latched calibration no longer holds:
+    /// replace it with an uncalibrated `camera_info` (K all zero, the sensor_msgs convention for
+    /// "not calibrated") and a `~/result` that says why, until the next solve publishes anew.
+    fn withdraw(&mut self, stamp: Time, frame_id: &str, d2: f64, out: &mut Vec<Outgoing>) -> Result<(), Rejection> {
+        let Some((width, height)) = self.published.take() else { return Ok(()) };
+        let header = Header { stamp, frame_id: frame_id.to_string() };
+        let info = CameraInfo { header: header.clone(), width, height, ..Default::default() };
+        let note = format!(
+            "calibration withdrawn: frames disagree with it (d2 {d2:.1} above the gate several times: zoom or refocus?); recalibrating from new views"
+        );
+        let result = CameraCalibration {
+            header,
+            camera_info: info.clone(),
+            vfov: f64::NAN,
+            vfov_std: f64::NAN,
+            termination: "withdrawn (camera changed)".into(),
+            notes: vec![note],
+            ..Default::default()
+        };
+        let enc = |e: anyhow::Error| Rejection::new("encode", e.to_string());
+        out.push(Outgoing::latched("~/camera_info", &info).map_err(enc)?);
+        out.push(Outgoing::latched("~/result", &result).map_err(enc)?);
+        Ok(())
     }
 
     fn image_size_for_fields(&self, w: usize, h: usize) -> (u32, u32) {
@@ -798,6 +829,7 @@ impl Calibrator for PerspectiveNode {
             img.header = Header { stamp: Time::from_nanos(*ns), frame_id: self.frame_id.clone() };
             s.latched.push(Outgoing::latched("~/overlay", &img)?);
         }
+        self.published = Some((w, h));
         Ok(s)
     }
 }
@@ -903,7 +935,8 @@ fn calibration_message(
     if let Some(u) = &rep.uncertainty {
         sf = u.focal_px;
         sk = u.distortion;
-        vfov_std = u.vfov_rad;
+        // the angle the image spans top to bottom (for the pinhole the same as 2 atan(H / 2f))
+        vfov_std = u.edge_vfov_rad;
         if has_k {
             cfk = focal * u.covariance[(2 * n, 2 * n + 1)];
         }
@@ -998,6 +1031,11 @@ fn calibration_message(
     ];
     if has_k {
         notes.push(format!(
+            "vfov is the angle the image spans top to bottom through the principal point: {:.3} deg; the focal length's pinhole equivalent 2 atan(H / 2f) is {:.3} deg",
+            rep.estimate.edge_vfov_rad.unwrap_or(f64::NAN).to_degrees(),
+            rep.estimate.vfov_rad.unwrap_or(f64::NAN).to_degrees()
+        ));
+        notes.push(format!(
             "camera_info: {} {:.5} converted to plumb_bob, RMS difference {conv_rms:.3} px over the image",
             rep.estimate.model.name(),
             rep.estimate.distortion
@@ -1011,7 +1049,7 @@ fn calibration_message(
         model_param_names: names,
         model_param_std: std,
         intrinsics_covariance: cov,
-        vfov: rep.estimate.vfov_rad.unwrap_or(f64::NAN),
+        vfov: rep.estimate.edge_vfov_rad.or(rep.estimate.vfov_rad).unwrap_or(f64::NAN),
         vfov_std,
         distortion_conversion_rms_px: conv_rms,
         residual_rms: rep.residuals.up_rms_deg,

@@ -283,6 +283,29 @@ fn a_camera_that_zooms_mid_run_is_detected_and_not_averaged() {
         assert!(stderr.contains("intrinsics_gate"), "{stderr}");
         let notes = r["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap().to_string()).collect::<Vec<_>>();
         assert!(notes.iter().any(|n| n.contains("1 resets") || n.contains("2 resets")), "{notes:?}");
+        // The latched camera_info as recorded: a calibration of the first camera, withdrawn at the
+        // reset (K all zero: "uncalibrated"), then the zoomed camera's; never left stale.
+        let mut seq = Vec::new();
+        let mut rd = BagReader::open(out.join("output.mcap"), ReadOptions::default()).unwrap();
+        while let Some(m) = rd.next() {
+            let m = m.unwrap();
+            if m.channel.topic.ends_with("/camera_info") {
+                let ci: calib_msgs::sensor_msgs::CameraInfo = m.decode().unwrap();
+                seq.push(ci.k[0]);
+            }
+        }
+        eprintln!("recorded camera_info fx: {seq:.1?}");
+        let withdrawn = seq.iter().position(|&fx| fx == 0.0);
+        if let Some(w) = withdrawn {
+            assert!(w > 0 && (seq[w - 1] / f0 - 1.0).abs() < 0.05, "withdrawn without an earlier calibration: {seq:?}");
+            assert!(
+                seq[w..].iter().any(|&fx| (fx / f1 - 1.0).abs() < 0.02),
+                "nothing published after the withdrawal: {seq:?}"
+            );
+        } else {
+            // no calibration of the first camera was ever published: nothing to withdraw
+            assert!(seq.iter().all(|&fx| (fx / f0 - 1.0).abs() > 0.05), "stale first-camera calibration: {seq:?}");
+        }
     } else {
         assert!(stderr.contains("NO RESULT") && stderr.contains("intrinsics_gate"), "{stderr}");
     }
