@@ -1,13 +1,18 @@
 //! Static overlapping-view mode on the OpenCalib lidar2lidar road scenes (three LiDARs: top,
 //! left, right; PCD binary_compressed). Calibrates every scene on its own, then prints the
-//! spread between scenes and the point-to-plane residuals before / after.
+//! spread between scenes, the point-to-plane residuals before / after, the reported standard
+//! deviations, how every ICP pass ended, and the solve's wall and CPU seconds.
 //!
-//! `cargo run --release -p calib-multilidar --example opencalib_static -- <.../auto_calib/data>`
+//! `cargo run --profile test -p calib-multilidar --example opencalib_static -- <.../auto_calib/data>`
+//!
+//! Settings can be overridden for studies (defaults = `DirectConfig::default()`): environment
+//! `MLS_VOXELS=0.8,0.4,0.2`, `MLS_GATE`, `MLS_K`, `MLS_ITERS`, `MLS_CAUCHY` (0 = from the MAD),
+//! `MLS_SYM=1`, `MLS_PLANW=1`, `MLS_PLANRATIO`, `MLS_ROUNDS`, `MLS_CORR`, `MLS_GROUND=0`.
 //!
 //! The PCD reader here is a minimal example helper (binary and binary_compressed with LZF,
 //! float x y z), not part of the estimator.
 
-use calib_multilidar::{Calibrator, Config, Mode, Observation, Sweep};
+use calib_multilidar::direct::{DirectConfig, register_direct};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::path::Path;
 
@@ -102,7 +107,8 @@ fn read_pcd(path: &Path) -> Result<Vec<Vector3<f64>>, String> {
         }
         other => return Err(format!("PCD DATA {other} not supported")),
     }
-    Ok(out.into_iter().filter(|p| p.iter().all(|v| v.is_finite()) && p.norm() > 0.5).collect())
+    // Same range limits as config/multilidar_calibrator_opencalib.yaml (1 - 130 m).
+    Ok(out.into_iter().filter(|p| p.iter().all(|v| v.is_finite()) && p.norm() > 1.0 && p.norm() < 130.0).collect())
 }
 
 fn iso(rpy_deg: [f64; 3], t: [f64; 3]) -> Isometry3<f64> {
@@ -110,6 +116,58 @@ fn iso(rpy_deg: [f64; 3], t: [f64; 3]) -> Isometry3<f64> {
         Translation3::new(t[0], t[1], t[2]),
         UnitQuaternion::from_euler_angles(rpy_deg[0].to_radians(), rpy_deg[1].to_radians(), rpy_deg[2].to_radians()),
     )
+}
+
+/// CPU seconds of this thread (utime + stime from /proc, 10 ms ticks); 0 where unavailable.
+fn thread_cpu_s() -> f64 {
+    let Ok(s) = std::fs::read_to_string("/proc/thread-self/stat") else { return 0.0 };
+    let Some(rest) = s.rsplit(')').next() else { return 0.0 };
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
+    // Fields after the name: state is index 0, utime 11, stime 12.
+    (tick(11) + tick(12)) / 100.0
+}
+
+fn env_f(name: &str) -> Option<f64> {
+    std::env::var(name).ok().and_then(|v| v.parse().ok())
+}
+
+fn config() -> DirectConfig {
+    let mut c = DirectConfig::default();
+    if let Ok(v) = std::env::var("MLS_VOXELS") {
+        c.voxel_schedule_m = v.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+    }
+    if let Some(v) = env_f("MLS_GATE") {
+        c.gate_factor = v;
+    }
+    if let Some(v) = env_f("MLS_K") {
+        c.normal_neighbours = v as usize;
+    }
+    if let Some(v) = env_f("MLS_ITERS") {
+        c.max_iterations = v as usize;
+    }
+    if let Some(v) = env_f("MLS_CAUCHY") {
+        c.cauchy_m = v;
+    }
+    if let Some(v) = env_f("MLS_SYM") {
+        c.symmetric = v != 0.0;
+    }
+    if let Some(v) = env_f("MLS_PLANW") {
+        c.planarity_weight = v != 0.0;
+    }
+    if let Some(v) = env_f("MLS_PLANRATIO") {
+        c.planarity_ratio = v;
+    }
+    if let Some(v) = env_f("MLS_ROUNDS") {
+        c.rounds = v as usize;
+    }
+    if let Some(v) = env_f("MLS_CORR") {
+        c.correlation_length_m = v;
+    }
+    if let Some(v) = env_f("MLS_GROUND") {
+        c.ground_align = v != 0.0;
+    }
+    c
 }
 
 fn main() -> Result<(), String> {
@@ -120,7 +178,10 @@ fn main() -> Result<(), String> {
         iso([0.0, 0.0, 90.0], [-0.06763169358385032, 0.6257701373941718, -0.35145357319239473]),
         iso([0.0, 0.0, -90.0], [-0.0001307057033816915, -0.4632752877792159, -0.46602840121078765]),
     ];
+    let cfg = config();
+    println!("{cfg:?}");
     let mut results: Vec<Vec<Isometry3<f64>>> = Vec::new();
+    let (mut wall_sum, mut cpu_sum) = (0.0, 0.0);
     for scene in ["0001", "0002", "0003"] {
         let d = Path::new(&dir).join(scene);
         // File names carry time stamps in some scenes: the first file starting with the name.
@@ -135,27 +196,26 @@ fn main() -> Result<(), String> {
             v.sort();
             v.into_iter().next().ok_or(format!("no {name}*.pcd in {}", d.display()))
         };
-        let clouds = ["top", "left", "right"].map(|f| find(f).and_then(|p| read_pcd(&p)));
-        let cfg = Config {
-            initial_vehicle_from_lidar: init.clone(),
-            mode: Mode::StaticOverlap { reference: 0 },
-            ..Config::default()
-        };
-        let mut cal = Calibrator::new(cfg).map_err(|e| e.to_string())?;
-        for (s, c) in clouds.into_iter().enumerate() {
-            let c = c?;
-            cal.push(Observation::Sweep(Sweep { sensor: s, time_s: 0.0, points: c, point_time_s: None }))
-                .map_err(|e| e.to_string())?;
+        let mut clouds = Vec::new();
+        for f in ["top", "left", "right"] {
+            clouds.push(find(f).and_then(|p| read_pcd(&p))?);
         }
-        let t0 = std::time::Instant::now();
-        let rep = cal.solve().map_err(|e| e.to_string())?;
-        println!("scene {scene} ({:.2} s):", t0.elapsed().as_secs_f64());
+        let (t0, c0) = (std::time::Instant::now(), thread_cpu_s());
+        let rep = register_direct(&clouds, &init, 0, &cfg);
+        let (wall, cpu) = (t0.elapsed().as_secs_f64(), thread_cpu_s() - c0);
+        wall_sum += wall;
+        cpu_sum += cpu;
+        let npts: Vec<usize> = clouds.iter().map(Vec::len).collect();
+        println!("scene {scene} (solve {wall:.2} s wall, {cpu:.2} s CPU; points {npts:?}):");
         for s in 1..3 {
-            let t = rep.estimate.reference_from_lidar[s];
+            let t = rep.vehicle_from_lidar[s];
             let (r, p, y) = t.rotation.euler_angles();
-            let (b, a) = (rep.residuals.direct_before[s], rep.residuals.direct_after[s]);
+            let (b, a) = (rep.before[s], rep.after[s]);
+            let c = rep.covariance[s];
+            let std_t = (c[(0, 0)] + c[(1, 1)] + c[(2, 2)]).sqrt() * 100.0;
+            let std_r = (c[(3, 3)] + c[(4, 4)] + c[(5, 5)]).sqrt().to_degrees();
             println!(
-                "  sensor {s}: rpy ({:.3}, {:.3}, {:.3}) deg t ({:.4}, {:.4}, {:.4}) m; point-to-plane rms {:.4} -> {:.4} m, median |r| {:.4} -> {:.4} m ({} -> {} pairs)",
+                "  sensor {s}: rpy ({:.3}, {:.3}, {:.3}) deg t ({:.4}, {:.4}, {:.4}) m; point-to-plane rms {:.4} -> {:.4} m, median |r| {:.4} -> {:.4} m ({} -> {} pairs); std {std_r:.3} deg {std_t:.2} cm; ground {}",
                 r.to_degrees(),
                 p.to_degrees(),
                 y.to_degrees(),
@@ -167,11 +227,19 @@ fn main() -> Result<(), String> {
                 b.median_abs_m,
                 a.median_abs_m,
                 b.count,
-                a.count
+                a.count,
+                rep.ground_aligned[s]
             );
+            for tr in &rep.passes[s] {
+                println!(
+                    "    pass voxel {:.2} m: {} iterations, last step {:.1e}, {} pairs, cauchy {:.3} m",
+                    tr.voxel_m, tr.iterations, tr.last_step, tr.pairs, tr.cauchy_m
+                );
+            }
         }
-        results.push(rep.estimate.reference_from_lidar.clone());
+        results.push(rep.vehicle_from_lidar.clone());
     }
+    println!("mean solve per scene: {:.2} s wall, {:.2} s CPU", wall_sum / 3.0, cpu_sum / 3.0);
     for s in 1..3 {
         let mut worst_r: f64 = 0.0;
         let mut worst_t: f64 = 0.0;

@@ -31,7 +31,22 @@ fn main() {
         println!("seed | views/sensor | S2S max deg cm | S2V rot max deg | max std deg | time s | verdict");
         for seed in first..=last {
             total += 1;
-            let data = generate(&sc, seed);
+            let mut data = generate(&sc, seed);
+            if std::env::var_os("TRUTH_INIT").is_some() {
+                data.initial_vehicle_from_lidar = data.true_vehicle_from_lidar.clone();
+            }
+            if verbose {
+                for (s, (t, i)) in data.true_vehicle_from_lidar.iter().zip(&data.initial_vehicle_from_lidar).enumerate()
+                {
+                    println!(
+                        "      truth s{s} t {:.4?} r {:.4?} | init t {:.4?} r {:.4?}",
+                        t.translation.vector,
+                        t.rotation.scaled_axis(),
+                        i.translation.vector,
+                        i.rotation.scaled_axis()
+                    );
+                }
+            }
             let cfg =
                 Config { initial_vehicle_from_lidar: data.initial_vehicle_from_lidar.clone(), ..Config::default() };
             let Ok(mut cal) = Calibrator::new(cfg) else {
@@ -68,11 +83,22 @@ fn main() {
                     s2s_cm = s2s_cm.max(b);
                     let rel = (e.vehicle_from_lidar[r].inverse() * e.vehicle_from_lidar[s]).translation.vector
                         - (truth[r].inverse() * truth[s]).translation.vector;
-                    detail += &format!(" s{s}: {a:.2}deg {:.1?}cm", rel * 100.0);
+                    let rrel = ((e.vehicle_from_lidar[r].inverse() * e.vehicle_from_lidar[s])
+                        * (truth[r].inverse() * truth[s]).inverse())
+                    .rotation
+                    .scaled_axis()
+                        * 180.0
+                        / std::f64::consts::PI;
+                    detail += &format!(" s{s}: {a:.2}deg {:.1?}cm rotvec(ref frame) {:.2?}deg", rel * 100.0, rrel);
                 }
             }
             if verbose {
                 println!("     {detail}");
+                for (s, (est, tru)) in e.vehicle_from_lidar.iter().zip(truth).enumerate() {
+                    let d = (est * tru.inverse()).rotation.scaled_axis() * 180.0 / std::f64::consts::PI;
+                    let dt = (est.translation.vector - tru.translation.vector) * 100.0;
+                    println!("      s{s} S2V err rotvec(vehicle) {:.3?} deg, t {:.1?} cm", d, dt);
+                }
                 println!("      held: {:?}", e.observability.held_at_prior);
                 for s in 0..n {
                     let sd = e.std(s);

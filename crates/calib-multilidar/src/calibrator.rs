@@ -7,9 +7,9 @@ use crate::mathx::{rot_rpy, wrap_angle};
 use crate::observation::*;
 use crate::refine::{SensorView, ground_offsets, ground_tilts, refine_relative};
 use crate::registration::{RegistrationConfig, register};
-use crate::solve::{AXIS_NAMES, SolveConfig, ViewInput, obb_corners, solve_two_stage};
+use crate::solve::{AXIS_NAMES, SolveConfig, SolveOutput, ViewInput, obb_corners, solve_two_stage};
 use crate::ukf::{self, InitialState, Measurement, State, StateCov, UkfConfig};
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Vector3};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Vector3, Vector6};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -403,10 +403,43 @@ const REFINE_PASSES: usize = 1;
 /// calibration is reported (m): 2.5 times the 2 cm ground roughness + range noise of a road.
 const GROUND_MISMATCH_M: f64 = 0.05;
 /// A sensor whose ground plane near the target is tilted against the reference's by more than
-/// this after calibration is reported (rad). Empirical: the planes of strips seen from
-/// different sides disagree by up to ~0.5 degree on correct synthetic results (seed 12) and
-/// by ~2.8 degrees where a sensor's pitch was 0.6 degree off (Monte Carlo seed 1006).
-const GROUND_TILT_MISMATCH_RAD: f64 = 1.5 * std::f64::consts::PI / 180.0;
+/// this after calibration, and significantly ([`GROUND_TILT_SIGMAS`]), is reported (rad): the
+/// issue's sensor-to-vehicle rotation tolerance. The planes of narrow strips seen from
+/// different sides are poorly determined across the strip (several degrees on a strip a few
+/// decimetres wide at 2 cm range noise), so the angle alone is not evidence.
+const GROUND_TILT_MISMATCH_RAD: f64 = 0.3 * std::f64::consts::PI / 180.0;
+/// Significance of a ground tilt (standard deviations of the 2-dof normal difference):
+/// sqrt(13.8), the 99.9 % point of a chi-square with 2 degrees of freedom.
+const GROUND_TILT_SIGMAS: f64 = 3.7;
+/// The sensor-level refinement and the per-view registration disagreeing by more rotation than
+/// this on a sensor's relative pose is reported (rad). On correct synthetic results they agree
+/// to 0.05 degree on the rear sensor, while the per-view registration of the 10-view left
+/// sensor sits 0.17-0.45 degree off (seeds 10-15; that bias of the per-view registration is why
+/// the refinement sets the relative errors); wrong results seen disagree by 0.86 degree. The
+/// disagreement always joins the covariance, so a quieter one is not a confident answer.
+const CROSS_CHECK_MAX_ROTATION_RAD: f64 = 0.5 * std::f64::consts::PI / 180.0;
+/// The same for translation (m): the per-view registration of the left sensor settles 2-5 cm
+/// lower than the refinement on correct results (seeds 10-15), which this leaves quiet.
+const CROSS_CHECK_MAX_TRANSLATION_M: f64 = 0.08;
+
+/// Per sensor, the difference `[t (m), rotation vector (rad)]` between the relative pose of
+/// `free` and that of `fixed` (reference frame; `None` for the reference and absent sensors).
+fn cross_check_relative(fixed: &SolveOutput, free: &SolveOutput) -> Vec<Option<Vector6<f64>>> {
+    let r = fixed.reference;
+    (0..fixed.vehicle_from_lidar.len())
+        .map(|s| {
+            if s == r || free.reference != r || !fixed.active[s] || !free.active.get(s).copied().unwrap_or(false) {
+                return None;
+            }
+            let a = fixed.vehicle_from_lidar[r].inverse() * fixed.vehicle_from_lidar[s];
+            let b = free.vehicle_from_lidar[r].inverse() * free.vehicle_from_lidar[s];
+            let w = (b.rotation * a.rotation.inverse()).scaled_axis();
+            let t = b.translation.vector - a.translation.vector;
+            Some(Vector6::new(t.x, t.y, t.z, w.x, w.y, w.z))
+        })
+        .collect()
+}
+
 /// Upper limit of the coarse registration's initial standard deviation (m).
 const MAX_COARSE_SIGMA_M: f64 = 1.0;
 
@@ -952,6 +985,7 @@ impl Calibrator {
         let mut last = None;
         let mut final_ground_offsets = vec![None; n];
         let mut final_ground_tilts = vec![None; n];
+        let mut cross_check: Vec<Option<Vector6<f64>>> = vec![None; n];
         for (round, rc) in self.cfg.registration_rounds.iter().enumerate() {
             let mut reg_cfg = rc.clone();
             if round == 0 {
@@ -1075,6 +1109,19 @@ impl Calibrator {
                 solve_cfg.solve_relative = false;
             }
             let out = solve_two_stage(&inputs, &current, &corners, prior_std, &solve_cfg)?;
+            if refine_now {
+                // Cross-check of the sensor-level refinement (which set the sensor-to-sensor
+                // errors of this round) against the per-view registration of this round: the
+                // two-stage solve with the relative errors free. Both see the same data through
+                // different models (one rigid motion per sensor against the other sensors'
+                // surfaces, versus one motion per view against all views); where they disagree
+                // the data do not pin the relative pose down as tightly as either covariance
+                // says (seen: a left sensor with 10 views trading height against pitch, a
+                // reference with a large common roll error smearing its own surface model).
+                // The disagreement joins the covariance, and a large one is reported.
+                let free = solve_two_stage(&inputs, &current, &corners, prior_std, &self.cfg.solve)?;
+                cross_check = cross_check_relative(&out, &free);
+            }
             let mut pts_initial = Vec::new();
             let mut pts_final = Vec::new();
             if is_last {
@@ -1141,8 +1188,9 @@ impl Calibrator {
             }
         }
         for (s, a) in final_ground_tilts.iter().enumerate() {
-            if let Some(a) = a
-                && *a > GROUND_TILT_MISMATCH_RAD
+            if let Some(t) = a
+                && t.angle_rad > GROUND_TILT_MISMATCH_RAD
+                && t.sigmas > GROUND_TILT_SIGMAS
                 && s != out.reference
                 && out.active.get(s).copied().unwrap_or(false)
             {
@@ -1152,8 +1200,28 @@ impl Calibrator {
                     out.covariance[s][(k, k)] = out.covariance[s][(k, k)].max(pr);
                 }
                 warnings.push(format!(
-                    "sensor {s}: its ground near the target is tilted {:.2} degrees against sensor {}'s after calibration; its roll and pitch relative to that sensor are not trustworthy (uneven ground, or views that share no surface)",
-                    a.to_degrees(),
+                    "sensor {s}: its ground near the target is tilted {:.2} degrees ({:.1} sigma) against sensor {}'s after calibration; its roll and pitch relative to that sensor are not trustworthy (uneven ground, or views that share no surface)",
+                    t.angle_rad.to_degrees(),
+                    t.sigmas,
+                    out.reference
+                ));
+            }
+        }
+        for (s, d) in cross_check.iter().enumerate() {
+            let Some(d) = d else { continue };
+            if !out.active.get(s).copied().unwrap_or(false) || s == out.reference {
+                continue;
+            }
+            let extra = d * d.transpose();
+            out.relative_covariance[s] += extra;
+            out.covariance[s] += extra;
+            let rot = d.fixed_rows::<3>(3).norm();
+            let tr = d.fixed_rows::<3>(0).norm();
+            if rot > CROSS_CHECK_MAX_ROTATION_RAD || tr > CROSS_CHECK_MAX_TRANSLATION_M {
+                warnings.push(format!(
+                    "sensor {s}: the sensor-level refinement and the per-view registration disagree by {:.2} degrees and {:.1} cm on its pose relative to sensor {}; the result is not trustworthy to better than that (too few views of it, or views that share little surface with the other sensors)",
+                    rot.to_degrees(),
+                    100.0 * tr,
                     out.reference
                 ));
             }

@@ -1,16 +1,23 @@
 //! Static mode for rigs whose fields of view overlap while standing still: every non-reference
-//! sensor is registered directly to the union of the other sensors' clouds (vehicle frame) by a
-//! robust (Cauchy) point-to-plane ICP, in a few joint rounds so each sensor sees the others'
-//! latest estimates. The reference sensor holds the gauge: its extrinsic stays at its prior, so
-//! this mode yields sensor-to-sensor transforms; sensor-to-vehicle is as good as the reference's
-//! prior.
+//! sensor is registered directly to the reference sensor's cloud (and, in later joint rounds, to
+//! the union of all other sensors' clouds at their latest estimates) in the vehicle frame.
+//!
+//! Pipeline: ground-plane pre-alignment (roll, pitch and height about the ground; the OpenCalib
+//! side LiDARs are pitched ~45 degrees but given level), then a coarse-to-fine robust
+//! point-to-plane ICP: per voxel scale, target normals from a fixed k-neighbourhood (kd-tree),
+//! correspondences gated at a multiple of the voxel, Cauchy weights whose scale follows the
+//! residual MAD, Gauss-Newton steps until the step is below a threshold.
 //!
 //! Residual of source point `p` (sensor `s`) against target point `q` with normal `n`:
-//! `r = n . (T_s p - q)`, loss `c^2/2 ln(1 + r^2/c^2)`.
+//! `r = n . (T_s p - q)` (or, symmetric, with `n` the mean of the target normal and the rotated
+//! source normal), loss `c^2/2 ln(1 + r^2/c^2)`.
+//!
+//! The reference sensor holds the gauge: its extrinsic stays at its prior, so this mode yields
+//! sensor-to-sensor transforms; sensor-to-vehicle is as good as the reference's prior.
 
 use crate::extract::{ExtractConfig, Plane, fit_ground};
-use crate::mathx::{Grid, iso_from_vec, local_plane, voxel_downsample};
-use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use crate::mathx::{iso_from_vec, local_plane, sym_eigen_sorted};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -76,22 +83,39 @@ fn ground_correction(
 /// Settings of the direct registration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DirectConfig {
-    /// Voxel size for the source points (m).
-    pub source_voxel_m: f64,
-    /// Voxel size of the target (normal) cloud (m).
-    pub target_voxel_m: f64,
-    /// Neighbourhood radius for normals (m).
-    pub normal_radius_m: f64,
-    /// Correspondence distance schedule (m), one ICP pass per entry.
-    pub max_distance_m: Vec<f64>,
-    /// ICP iterations per pass.
-    pub iterations: usize,
-    /// Cauchy scale (m).
-    pub cauchy_m: f64,
-    /// Joint rounds over all sensors.
-    pub rounds: usize,
-    /// Planarity needed for a target normal (smallest / middle eigenvalue).
+    /// Voxel sizes of the coarse-to-fine ICP (m), one pass per entry, coarse first.
+    pub voxel_schedule_m: Vec<f64>,
+    /// Correspondence gate of each pass, as a multiple of its voxel size.
+    pub gate_factor: f64,
+    /// Neighbours of a target point used for its normal.
+    pub normal_neighbours: usize,
+    /// Planarity needed for a normal (smallest / middle eigenvalue of the neighbourhood); 1 =
+    /// every neighbourhood gives a normal (as Open3D's point-to-plane ICP).
     pub planarity_ratio: f64,
+    /// Weight every correspondence by the target's planarity `(l1 - l0) / l2` (eigenvalues
+    /// ascending): neighbourhoods that are lines (one scan ring) give poorly defined normals.
+    pub planarity_weight: bool,
+    /// Symmetric point-to-plane (normal = mean of the target and the rotated source normal).
+    pub symmetric: bool,
+    /// Most Gauss-Newton iterations per pass.
+    pub max_iterations: usize,
+    /// A pass ends when the step `|[dt (m), dw (rad)]|` falls below this.
+    pub converged_step: f64,
+    /// Cauchy scale (m); 0 = from the residuals: 2.3849 x 1.4826 x median |r| (95 % efficiency
+    /// at Gaussian noise), at least `cauchy_min_m`.
+    pub cauchy_m: f64,
+    /// Smallest Cauchy scale when it follows the residuals (m).
+    pub cauchy_min_m: f64,
+    /// Joint rounds: the first registers to the reference only; later ones to the union of all
+    /// other sensors at their latest estimates, at the finest scale.
+    pub rounds: usize,
+    /// Residuals of neighbouring points are correlated (same surface, same beam): the
+    /// covariance counts one independent residual per cell of this size (m).
+    pub correlation_length_m: f64,
+    /// Voxel size of the residual statistics before / after (m).
+    pub stats_voxel_m: f64,
+    /// Pairs farther than this are left out of the residual statistics (m).
+    pub stats_max_distance_m: f64,
     /// Align every sensor's ground plane with the reference's before the ICP (roll, pitch and
     /// height about the ground; corrects initial guesses that are tens of degrees off, as the
     /// OpenCalib rig's side LiDARs, pitched down about 45 degrees but given as level).
@@ -107,16 +131,31 @@ pub struct DirectConfig {
 impl Default for DirectConfig {
     fn default() -> Self {
         Self {
-            source_voxel_m: 0.2,
-            target_voxel_m: 0.2,
-            // Road-scene rings are ~1 m apart on the ground: a smaller radius sees one ring
-            // (a line) and gives no normal.
-            normal_radius_m: 1.0,
-            max_distance_m: vec![1.0, 0.5, 0.3, 0.2],
-            iterations: 12,
-            cauchy_m: 0.1,
-            rounds: 3,
-            planarity_ratio: 0.1,
+            // Studied on the OpenCalib rig (examples/opencalib_static.rs): ending at 0.1 m
+            // roughly halved the right LiDAR's translation spread between scenes (4.7 -> 2.2 cm)
+            // against ending at 0.2 m; the gate of 2.5 voxels and 20 neighbours are the
+            // Open3D peer's settings.
+            voxel_schedule_m: vec![0.8, 0.4, 0.2, 0.1],
+            gate_factor: 2.5,
+            normal_neighbours: 20,
+            // No planarity gate: on the OpenCalib rig any gate (0.1 - 0.6) made the scenes
+            // agree less (up to 0.37 deg / 4.8 cm against 0.22 deg / 3.0 cm); the Cauchy
+            // weights already discount the neighbourhoods that are not planes.
+            planarity_ratio: 1.0,
+            planarity_weight: false,
+            symmetric: false,
+            max_iterations: 40,
+            converged_step: 1e-6,
+            cauchy_m: 0.0,
+            cauchy_min_m: 0.02,
+            rounds: 1,
+            // Scan-line errors (beam angles, range bias) are shared over metres: with 3 m cells
+            // the reported std matched the spread between the three OpenCalib scenes (1.0-1.4
+            // cm vs ~0.7-1.2 cm from the spread; 0.05-0.08 deg vs 0.07-0.12 deg); 1 m cells
+            // gave half that.
+            correlation_length_m: 3.0,
+            stats_voxel_m: 0.2,
+            stats_max_distance_m: 0.5,
             ground_align: true,
             ground_max_tilt_rad: 60f64.to_radians(),
             ground_distance_m: 0.08,
@@ -136,12 +175,30 @@ pub struct ResidualStats {
     pub median_abs_m: f64,
 }
 
+/// How one ICP pass ended.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PassTrace {
+    /// Voxel size of the pass (m).
+    pub voxel_m: f64,
+    /// Gauss-Newton iterations run.
+    pub iterations: usize,
+    /// Norm of the last step `[dt (m), dw (rad)]`.
+    pub last_step: f64,
+    /// Correspondences in the last iteration.
+    pub pairs: usize,
+    /// Cauchy scale in the last iteration (m).
+    pub cauchy_m: f64,
+}
+
 /// Result of the direct registration.
 #[derive(Debug, Clone)]
 pub struct DirectResult {
     /// Corrected `vehicle_from_lidar` (the reference unchanged).
     pub vehicle_from_lidar: Vec<Isometry3<f64>>,
-    /// Covariance of each sensor's left correction `[t, rotation vector]` (zero for the reference).
+    /// Covariance of each sensor's left correction `[t, rotation vector]` (zero for the
+    /// reference): residual variance times the inverse Gauss-Newton information, inflated by
+    /// the correspondences per correlation cell; the identity (1 m^2, 1 rad^2) where no ICP
+    /// pass found enough correspondences.
     pub covariance: Vec<Matrix6<f64>>,
     /// Residuals of each non-reference sensor against the others, before.
     pub before: Vec<ResidualStats>,
@@ -149,56 +206,241 @@ pub struct DirectResult {
     pub after: Vec<ResidualStats>,
     /// Per sensor: whether the ground-plane pre-alignment found both planes and was applied.
     pub ground_aligned: Vec<bool>,
+    /// Per sensor: every ICP pass in order (empty for the reference).
+    pub passes: Vec<Vec<PassTrace>>,
 }
 
-struct Target {
+/// Points per kd-tree leaf.
+const LEAF: usize = 8;
+
+/// A static kd-tree (implicit, median splits on the widest axis); queries allocate nothing.
+struct KdTree {
     pts: Vec<Vector3<f64>>,
-    normals: Vec<Option<Vector3<f64>>>,
+    ids: Vec<u32>,
+    axis: Vec<u8>,
 }
 
-fn build_target(clouds: &[Vec<Vector3<f64>>], cfg: &DirectConfig) -> Target {
-    let all: Vec<Vector3<f64>> = clouds.iter().flatten().copied().collect();
-    let pts = voxel_downsample(&all, cfg.target_voxel_m);
-    let grid = Grid::new(&pts, cfg.normal_radius_m);
-    let r2 = cfg.normal_radius_m.powi(2);
-    let normals = pts
-        .iter()
-        .map(|p| {
-            let mut nb = Vec::new();
-            grid.for_each_near(p, |j| {
-                if (pts[j] - p).norm_squared() <= r2 {
-                    nb.push(pts[j]);
+fn kd_build(items: &mut [(Vector3<f64>, u32)], axis: &mut [u8]) {
+    let n = items.len();
+    if n <= LEAF {
+        return;
+    }
+    let (mut lo, mut hi) = (items[0].0, items[0].0);
+    for (p, _) in items.iter() {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let ax = (hi - lo).imax();
+    let mid = n / 2;
+    items.select_nth_unstable_by(mid, |a, b| a.0[ax].total_cmp(&b.0[ax]));
+    axis[mid] = ax as u8;
+    let (il, ir) = items.split_at_mut(mid);
+    let (al, ar) = axis.split_at_mut(mid);
+    kd_build(il, al);
+    kd_build(&mut ir[1..], &mut ar[1..]);
+}
+
+impl KdTree {
+    fn new(pts: &[Vector3<f64>]) -> Self {
+        let mut items: Vec<(Vector3<f64>, u32)> = pts.iter().enumerate().map(|(i, p)| (*p, i as u32)).collect();
+        let mut axis = vec![0u8; items.len()];
+        kd_build(&mut items, &mut axis);
+        Self { pts: items.iter().map(|x| x.0).collect(), ids: items.iter().map(|x| x.1).collect(), axis }
+    }
+
+    /// Nearest point within `sqrt(max_d2)`: (tree position, squared distance).
+    fn nearest(&self, q: &Vector3<f64>, max_d2: f64) -> Option<(usize, f64)> {
+        let mut best = (usize::MAX, max_d2);
+        self.nn(q, 0, self.pts.len(), &mut best);
+        (best.0 != usize::MAX).then_some(best)
+    }
+
+    fn nn(&self, q: &Vector3<f64>, lo: usize, hi: usize, best: &mut (usize, f64)) {
+        if hi - lo <= LEAF {
+            for i in lo..hi {
+                let d = (self.pts[i] - q).norm_squared();
+                if d < best.1 {
+                    *best = (i, d);
                 }
-            });
-            let (_, n, ev) = local_plane(&nb)?;
-            (nb.len() >= 5 && ev[0] < cfg.planarity_ratio * ev[1]).then_some(n)
-        })
-        .collect();
-    Target { pts, normals }
-}
-
-fn nearest(grid: &Grid, tgt: &Target, q: &Vector3<f64>, max_d: f64) -> Option<usize> {
-    let mut best = None;
-    let mut bd = max_d * max_d;
-    grid.for_each_near(q, |j| {
-        let d = (tgt.pts[j] - q).norm_squared();
-        if d < bd && tgt.normals[j].is_some() {
-            bd = d;
-            best = Some(j);
+            }
+            return;
         }
-    });
-    best
+        let mid = lo + (hi - lo) / 2;
+        let p = &self.pts[mid];
+        let d = (p - q).norm_squared();
+        if d < best.1 {
+            *best = (mid, d);
+        }
+        let ax = self.axis[mid] as usize;
+        let diff = q[ax] - p[ax];
+        let (first, second) = if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
+        self.nn(q, first.0, first.1, best);
+        if diff * diff < best.1 {
+            self.nn(q, second.0, second.1, best);
+        }
+    }
+
+    /// The `k` nearest points (tree positions, squared distances ascending) into `out`.
+    fn knn(&self, q: &Vector3<f64>, k: usize, out: &mut Vec<(f64, usize)>) {
+        out.clear();
+        if k > 0 {
+            self.knn_rec(q, k, 0, self.pts.len(), out);
+        }
+    }
+
+    fn knn_push(out: &mut Vec<(f64, usize)>, k: usize, d: f64, i: usize) {
+        if out.len() < k || d < out[k - 1].0 {
+            let pos = out.partition_point(|e| e.0 <= d);
+            out.insert(pos, (d, i));
+            out.truncate(k);
+        }
+    }
+
+    fn knn_rec(&self, q: &Vector3<f64>, k: usize, lo: usize, hi: usize, out: &mut Vec<(f64, usize)>) {
+        if hi - lo <= LEAF {
+            for i in lo..hi {
+                Self::knn_push(out, k, (self.pts[i] - q).norm_squared(), i);
+            }
+            return;
+        }
+        let mid = lo + (hi - lo) / 2;
+        let p = &self.pts[mid];
+        Self::knn_push(out, k, (p - q).norm_squared(), mid);
+        let ax = self.axis[mid] as usize;
+        let diff = q[ax] - p[ax];
+        let (first, second) = if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
+        self.knn_rec(q, k, first.0, first.1, out);
+        if out.len() < k || diff * diff < out[k - 1].0 {
+            self.knn_rec(q, k, second.0, second.1, out);
+        }
+    }
 }
 
-fn stats(src: &[Vector3<f64>], t: &Isometry3<f64>, tgt: &Target, max_d: f64) -> ResidualStats {
-    let grid = Grid::new(&tgt.pts, max_d);
+/// Voxel-grid downsampling (centroid per occupied voxel), by sorting keys: deterministic.
+fn downsample(pts: &[Vector3<f64>], cell: f64) -> Vec<Vector3<f64>> {
+    let key =
+        |p: &Vector3<f64>| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
+    let mut keyed: Vec<((i64, i64, i64), u32)> = pts.iter().enumerate().map(|(i, p)| (key(p), i as u32)).collect();
+    keyed.sort_unstable();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < keyed.len() {
+        let k = keyed[i].0;
+        let mut s = Vector3::zeros();
+        let mut n = 0usize;
+        while i < keyed.len() && keyed[i].0 == k {
+            s += pts[keyed[i].1 as usize];
+            n += 1;
+            i += 1;
+        }
+        out.push(s / n as f64);
+    }
+    out
+}
+
+/// Occupied cells of size `cell` among `pts`.
+fn occupied_cells(pts: &[Vector3<f64>], cell: f64) -> usize {
+    let mut keys: Vec<(i64, i64, i64)> = pts
+        .iter()
+        .map(|p| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64))
+        .collect();
+    keys.sort_unstable();
+    keys.dedup();
+    keys.len()
+}
+
+/// Unit normal and planarity `(l1 - l0) / l2` (eigenvalues ascending) of the tree point at
+/// position `j` from its `k` neighbours; `None` where the neighbourhood is not planar enough.
+fn normal_at(tree: &KdTree, j: usize, cfg: &DirectConfig, nb: &mut Vec<(f64, usize)>) -> Option<(Vector3<f64>, f64)> {
+    let k = cfg.normal_neighbours.max(3);
+    tree.knn(&tree.pts[j], k, nb);
+    if nb.len() < k.min(5) {
+        return None;
+    }
+    let c = nb.iter().map(|&(_, i)| tree.pts[i]).sum::<Vector3<f64>>() / nb.len() as f64;
+    let mut m = Matrix3::zeros();
+    for &(_, i) in nb.iter() {
+        let d = tree.pts[i] - c;
+        m += d * d.transpose();
+    }
+    let (ev, vecs) = sym_eigen_sorted(&(m / nb.len() as f64));
+    // Written so that NaN eigenvalues count as not planar.
+    let planar = ev[0] < cfg.planarity_ratio * ev[1];
+    if !planar || ev[2] <= 0.0 {
+        return None;
+    }
+    Some((vecs.column(0).into_owned(), ((ev[1] - ev[0]) / ev[2]).clamp(0.0, 1.0)))
+}
+
+/// A unit normal and its planarity, or `None` where the neighbourhood is not planar.
+type Normal = Option<(Vector3<f64>, f64)>;
+
+/// Target surface at one scale: downsampled points in a kd-tree, normals computed when a point
+/// is first matched (most of a 360-degree reference cloud is never matched) and cached.
+struct Surface {
+    tree: KdTree,
+    /// Per tree position: `None` = not computed yet, `Some(None)` = not planar.
+    normal: Vec<Option<Normal>>,
+    scratch: Vec<(f64, usize)>,
+}
+
+impl Surface {
+    fn new(clouds: &[&[Vector3<f64>]], voxel: f64) -> Self {
+        let all: Vec<Vector3<f64>> = clouds.iter().flat_map(|c| c.iter().copied()).collect();
+        let tree = KdTree::new(&downsample(&all, voxel));
+        let n = tree.pts.len();
+        Self { tree, normal: vec![None; n], scratch: Vec::new() }
+    }
+
+    /// Nearest point within the gate that has a normal: (point, normal, planarity).
+    fn matched(
+        &mut self,
+        q: &Vector3<f64>,
+        max_d2: f64,
+        cfg: &DirectConfig,
+    ) -> Option<(Vector3<f64>, Vector3<f64>, f64)> {
+        let (j, _) = self.tree.nearest(q, max_d2)?;
+        let n = match self.normal[j] {
+            Some(n) => n,
+            None => {
+                let n = normal_at(&self.tree, j, cfg, &mut self.scratch);
+                self.normal[j] = Some(n);
+                n
+            }
+        }?;
+        Some((self.tree.pts[j], n.0, if cfg.planarity_weight { n.1 } else { 1.0 }))
+    }
+}
+
+/// Source cloud at one scale (sensor frame) with its normals (for the symmetric objective).
+struct Source {
+    pts: Vec<Vector3<f64>>,
+    normal: Vec<Option<Vector3<f64>>>,
+}
+
+fn source(cloud: &[Vector3<f64>], voxel: f64, cfg: &DirectConfig) -> Source {
+    let pts = downsample(cloud, voxel);
+    let normal = if cfg.symmetric {
+        // Tree order is not the order of `pts`: map positions back through `ids`.
+        let tree = KdTree::new(&pts);
+        let mut nb = Vec::new();
+        let mut out = vec![None; pts.len()];
+        for j in 0..tree.pts.len() {
+            out[tree.ids[j] as usize] = normal_at(&tree, j, cfg, &mut nb).map(|x| x.0);
+        }
+        out
+    } else {
+        vec![None; pts.len()]
+    };
+    Source { pts, normal }
+}
+
+fn stats(src: &[Vector3<f64>], t: &Isometry3<f64>, tgt: &mut Surface, max_d: f64, cfg: &DirectConfig) -> ResidualStats {
     let mut r = Vec::new();
     for p in src {
         let q = t.transform_point(&(*p).into()).coords;
-        if let Some(j) = nearest(&grid, tgt, &q, max_d)
-            && let Some(n) = tgt.normals[j]
-        {
-            r.push(n.dot(&(q - tgt.pts[j])));
+        if let Some((x, n, _)) = tgt.matched(&q, max_d * max_d, cfg) {
+            r.push(n.dot(&(q - x)));
         }
     }
     let count = r.len();
@@ -210,52 +452,85 @@ fn stats(src: &[Vector3<f64>], t: &Isometry3<f64>, tgt: &Target, max_d: f64) -> 
     ResidualStats { count, rms_m, median_abs_m: crate::mathx::median(&abs) }
 }
 
-/// Robust point-to-plane ICP of `src` (sensor frame) onto `tgt`, from `t0`; returns the pose and
-/// the Gauss-Newton covariance of the last step (left perturbation).
-fn icp(src: &[Vector3<f64>], tgt: &Target, t0: &Isometry3<f64>, cfg: &DirectConfig) -> (Isometry3<f64>, Matrix6<f64>) {
-    let mut t = *t0;
-    let mut cov = Matrix6::zeros();
-    for &max_d in &cfg.max_distance_m {
-        let grid = Grid::new(&tgt.pts, max_d);
-        for _ in 0..cfg.iterations {
-            let mut h = Matrix6::<f64>::zeros();
-            let mut g = Vector6::<f64>::zeros();
-            let mut wr2 = 0.0;
-            let mut cnt = 0usize;
-            let c = t.translation.vector;
-            for p in src {
-                let q = t.transform_point(&(*p).into()).coords;
-                let Some(j) = nearest(&grid, tgt, &q, max_d) else { continue };
-                let Some(n) = tgt.normals[j] else { continue };
-                let r = n.dot(&(q - tgt.pts[j]));
-                let w = 1.0 / (1.0 + (r / cfg.cauchy_m).powi(2));
-                let jr = (q - c).cross(&n);
-                let jac = Vector6::new(n.x, n.y, n.z, jr.x, jr.y, jr.z);
-                h += w * jac * jac.transpose();
-                g += w * r * jac;
-                wr2 += w * r * r;
-                cnt += 1;
+/// Robust point-to-plane ICP of `src` (sensor frame) onto `tgt` from `t` at gate `max_d`;
+/// returns the pass trace and the covariance of the last step (left perturbation; `None` when
+/// no step could be solved): residual variance times the inverse information, times the
+/// correspondences per correlation cell (neighbouring residuals share surface patch and beam
+/// errors, so they are not independent).
+fn icp_pass(
+    src: &Source,
+    tgt: &mut Surface,
+    t: &mut Isometry3<f64>,
+    voxel: f64,
+    max_d: f64,
+    cfg: &DirectConfig,
+) -> (PassTrace, Option<Matrix6<f64>>) {
+    let mut trace = PassTrace { voxel_m: voxel, ..PassTrace::default() };
+    let mut cov = None;
+    let mut pairs: Vec<(f64, Vector6<f64>, f64, Vector3<f64>)> = Vec::with_capacity(src.pts.len());
+    let mut abs_r: Vec<f64> = Vec::with_capacity(src.pts.len());
+    let max_d2 = max_d * max_d;
+    for it in 0..cfg.max_iterations {
+        pairs.clear();
+        abs_r.clear();
+        let c = t.translation.vector;
+        for (p, pn) in src.pts.iter().zip(&src.normal) {
+            let q = t.transform_point(&(*p).into()).coords;
+            let Some((x, mut n, wp)) = tgt.matched(&q, max_d2, cfg) else { continue };
+            if cfg.symmetric
+                && let Some(pn) = pn
+            {
+                let rn = t.rotation * pn;
+                let m = if rn.dot(&n) < 0.0 { n - rn } else { n + rn };
+                let norm = m.norm();
+                if norm > 1e-6 {
+                    n = m / norm;
+                }
             }
-            if cnt < 6 {
-                break;
-            }
-            let damp = 1e-9 * h.trace();
-            let Some(ch) = (h + Matrix6::identity() * damp).cholesky() else { break };
-            let dx = ch.solve(&(-g));
-            cov = ch.inverse() * (wr2 / (cnt as f64 - 6.0).max(1.0));
-            // Rotation about the sensor origin in the vehicle frame, then translation.
-            let about = Isometry3::translation(c.x, c.y, c.z);
-            let step = Isometry3::translation(dx[0], dx[1], dx[2])
-                * about
-                * iso_from_vec(&Vector6::new(0.0, 0.0, 0.0, dx[3], dx[4], dx[5]))
-                * about.inverse();
-            t = step * t;
-            if dx.norm() < 1e-8 {
-                break;
-            }
+            let r = n.dot(&(q - x));
+            let jr = (q - c).cross(&n);
+            pairs.push((r, Vector6::new(n.x, n.y, n.z, jr.x, jr.y, jr.z), wp, q));
+            abs_r.push(r.abs());
+        }
+        let cnt = pairs.len();
+        if cnt < 6 {
+            break;
+        }
+        let cauchy = if cfg.cauchy_m > 0.0 {
+            cfg.cauchy_m
+        } else {
+            let mid = cnt / 2;
+            let (_, med, _) = abs_r.select_nth_unstable_by(mid, f64::total_cmp);
+            (2.3849 * 1.4826 * *med).max(cfg.cauchy_min_m)
+        };
+        let mut h = Matrix6::<f64>::zeros();
+        let mut g = Vector6::<f64>::zeros();
+        let mut wr2 = 0.0;
+        for (r, jac, wp, _) in &pairs {
+            let w = wp / (1.0 + (r / cauchy).powi(2));
+            h += w * jac * jac.transpose();
+            g += w * r * jac;
+            wr2 += w * r * r;
+        }
+        let damp = 1e-9 * h.trace();
+        let Some(ch) = (h + Matrix6::identity() * damp).cholesky() else { break };
+        let dx = ch.solve(&(-g));
+        cov = Some(ch.inverse() * (wr2 / (cnt as f64 - 6.0).max(1.0)));
+        // Rotation about the sensor origin in the vehicle frame, then translation.
+        let about = Isometry3::translation(c.x, c.y, c.z);
+        let step = Isometry3::translation(dx[0], dx[1], dx[2])
+            * about
+            * iso_from_vec(&Vector6::new(0.0, 0.0, 0.0, dx[3], dx[4], dx[5]))
+            * about.inverse();
+        *t = step * *t;
+        trace = PassTrace { voxel_m: voxel, iterations: it + 1, last_step: dx.norm(), pairs: cnt, cauchy_m: cauchy };
+        if dx.norm() < cfg.converged_step {
+            break;
         }
     }
-    (t, cov)
+    let q_pts: Vec<Vector3<f64>> = pairs.iter().map(|x| x.3).collect();
+    let inflate = (q_pts.len() as f64 / occupied_cells(&q_pts, cfg.correlation_length_m).max(1) as f64).max(1.0);
+    (trace, cov.map(|c| c * inflate))
 }
 
 /// Registers the sensors of a static rig with overlapping views. `clouds[s]` are in sensor `s`'s
@@ -267,23 +542,39 @@ pub fn register_direct(
     cfg: &DirectConfig,
 ) -> DirectResult {
     let ns = clouds.len().min(initial.len());
-    let src: Vec<Vec<Vector3<f64>>> = clouds.iter().map(|c| voxel_downsample(c, cfg.source_voxel_m)).collect();
     let mut est: Vec<Isometry3<f64>> = initial[..ns].to_vec();
-    let in_vehicle = |s: usize, est: &[Isometry3<f64>]| -> Vec<Vector3<f64>> {
-        clouds[s].iter().map(|p| est[s].transform_point(&(*p).into()).coords).collect()
+    let in_vehicle = |s: usize, est: &[Isometry3<f64>], pts: &[Vector3<f64>]| -> Vec<Vector3<f64>> {
+        pts.iter().map(|p| est[s].transform_point(&(*p).into()).coords).collect()
     };
-    let others = |s: usize, est: &[Isometry3<f64>]| -> Target {
-        let v: Vec<Vec<Vector3<f64>>> = (0..ns).filter(|&o| o != s).map(|o| in_vehicle(o, est)).collect();
-        build_target(&v, cfg)
+    // Residual statistics: every non-reference sensor against all the others, at one voxel
+    // size and gate, before and after.
+    // Every neighbourhood gives a normal here (as in the Open3D peer's residual), whatever the
+    // ICP's planarity gate.
+    let stats_cfg = DirectConfig { planarity_ratio: 1.0, ..cfg.clone() };
+    let stats_src: Vec<Vec<Vector3<f64>>> = clouds[..ns].iter().map(|c| downsample(c, cfg.stats_voxel_m)).collect();
+    let all_stats = |est: &[Isometry3<f64>]| -> Vec<ResidualStats> {
+        let v: Vec<Vec<Vector3<f64>>> = (0..ns).map(|o| in_vehicle(o, est, &stats_src[o])).collect();
+        (0..ns)
+            .map(|s| {
+                if s == reference || ns < 2 {
+                    return ResidualStats::default();
+                }
+                let others: Vec<&[Vector3<f64>]> = (0..ns).filter(|&o| o != s).map(|o| v[o].as_slice()).collect();
+                stats(
+                    &stats_src[s],
+                    &est[s],
+                    &mut Surface::new(&others, cfg.stats_voxel_m),
+                    cfg.stats_max_distance_m,
+                    &stats_cfg,
+                )
+            })
+            .collect()
     };
-    // Residual statistics use the first (widest) correspondence distance so "before" and
-    // "after" count comparable pairs.
-    let final_d = cfg.max_distance_m.first().copied().unwrap_or(0.5);
-    let before: Vec<ResidualStats> = (0..ns).map(|s| stats(&src[s], &est[s], &others(s, &est), final_d)).collect();
+    let before = all_stats(&est);
     let mut ground_aligned = vec![false; ns];
     if cfg.ground_align && reference < ns {
         let mut rng = ChaCha8Rng::seed_from_u64(GROUND_SEED);
-        let ref_pts = in_vehicle(reference, &est);
+        let ref_pts = in_vehicle(reference, &est, &clouds[reference]);
         if let Some(rp) = ground_plane(&ref_pts, &est[reference].translation.vector, cfg, &mut rng) {
             for s in (0..ns).filter(|&s| s != reference) {
                 if let Some(c) = ground_correction(&clouds[s], &est[s], &rp, cfg, &mut rng) {
@@ -293,19 +584,234 @@ pub fn register_direct(
             }
         }
     }
-    let mut covariance = vec![Matrix6::zeros(); ns];
-    for round in 0..cfg.rounds {
-        for s in 0..ns {
-            if s == reference {
-                continue;
+    // Where no pass could solve (no overlap), nothing is determined: 1 m^2 and 1 rad^2.
+    let mut covariance: Vec<Matrix6<f64>> =
+        (0..ns).map(|s| if s == reference { Matrix6::zeros() } else { Matrix6::identity() }).collect();
+    let mut passes = vec![Vec::new(); ns];
+    let Some(&finest) = cfg.voxel_schedule_m.last() else {
+        let after = all_stats(&est);
+        return DirectResult { vehicle_from_lidar: est, covariance, before, after, ground_aligned, passes };
+    };
+    if reference < ns {
+        // Round 0: every sensor against the reference, coarse to fine (one target per scale).
+        let ref_pts = in_vehicle(reference, &est, &clouds[reference]);
+        for &voxel in &cfg.voxel_schedule_m {
+            let mut tgt = Surface::new(&[&ref_pts], voxel);
+            for s in (0..ns).filter(|&s| s != reference) {
+                let src = source(&clouds[s], voxel, cfg);
+                let (tr, c) = icp_pass(&src, &mut tgt, &mut est[s], voxel, cfg.gate_factor * voxel, cfg);
+                passes[s].push(tr);
+                if let Some(c) = c {
+                    covariance[s] = c;
+                }
             }
-            // The first round registers against the reference only (the others are still off).
-            let tgt = if round == 0 { build_target(&[in_vehicle(reference, &est)], cfg) } else { others(s, &est) };
-            let (t, c) = icp(&src[s], &tgt, &est[s], cfg);
-            est[s] = t;
-            covariance[s] = c;
+        }
+        // Later rounds: against the union of the others at their latest estimates, finest scale.
+        let fine: Vec<Source> = (0..ns).map(|s| source(&clouds[s], finest, cfg)).collect();
+        for _ in 1..cfg.rounds {
+            for s in (0..ns).filter(|&s| s != reference) {
+                let v: Vec<Vec<Vector3<f64>>> =
+                    (0..ns).filter(|&o| o != s).map(|o| in_vehicle(o, &est, &clouds[o])).collect();
+                let refs: Vec<&[Vector3<f64>]> = v.iter().map(Vec::as_slice).collect();
+                let mut tgt = Surface::new(&refs, finest);
+                let (tr, c) = icp_pass(&fine[s], &mut tgt, &mut est[s], finest, cfg.gate_factor * finest, cfg);
+                passes[s].push(tr);
+                if let Some(c) = c {
+                    covariance[s] = c;
+                }
+            }
         }
     }
-    let after: Vec<ResidualStats> = (0..ns).map(|s| stats(&src[s], &est[s], &others(s, &est), final_d)).collect();
-    DirectResult { vehicle_from_lidar: est, covariance, before, after, ground_aligned }
+    let after = all_stats(&est);
+    DirectResult { vehicle_from_lidar: est, covariance, before, after, ground_aligned, passes }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::Rng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// A rectangle: centre, two half-edge vectors.
+    type Rect = (Vector3<f64>, Vector3<f64>, Vector3<f64>);
+
+    /// A road scene in the vehicle frame (top LiDAR at the origin, ground 1.8 m below): ground,
+    /// building faces on both sides and ahead, two boxes, a slanted ramp; every side LiDAR sees
+    /// normals along x, y and z.
+    fn scene() -> Vec<Rect> {
+        let v = Vector3::new;
+        vec![
+            (v(0.0, 0.0, -1.8), v(18.0, 0.0, 0.0), v(0.0, 18.0, 0.0)),
+            (v(0.0, 9.0, 1.0), v(15.0, 0.0, 0.0), v(0.0, 0.0, 2.8)),
+            (v(0.0, -8.0, 1.0), v(15.0, 0.0, 0.0), v(0.0, 0.0, 2.8)),
+            (v(14.0, 0.0, 1.0), v(0.0, 12.0, 0.0), v(0.0, 0.0, 2.8)),
+            (v(3.0, 4.0, -0.8), v(1.0, 0.0, 0.0), v(0.0, 0.0, 1.0)),
+            (v(4.0, 5.0, -0.8), v(0.0, 1.0, 0.0), v(0.0, 0.0, 1.0)),
+            (v(-3.0, -4.0, -0.8), v(1.0, 0.0, 0.0), v(0.0, 0.0, 1.0)),
+            (v(-2.0, -5.0, -0.8), v(0.0, 1.0, 0.0), v(0.0, 0.0, 1.0)),
+            (v(-6.0, 5.0, -1.0), v(2.0, 0.0, 0.8), v(0.0, 2.0, 0.0)),
+            (v(-6.0, -5.0, -1.0), v(2.0, 0.0, -0.8), v(0.0, 2.0, 0.0)),
+        ]
+    }
+
+    /// `n` points of the scene seen by a LiDAR at `pose` (within 25 m; side LiDARs only in
+    /// front, sensor x > 0), 1 cm noise along the ray, in the sensor frame.
+    fn sample(pose: &Isometry3<f64>, n: usize, front_only: bool, rng: &mut ChaCha8Rng) -> Vec<Vector3<f64>> {
+        let rects = scene();
+        let areas: Vec<f64> = rects.iter().map(|r| r.1.cross(&r.2).norm()).collect();
+        let total: f64 = areas.iter().sum();
+        let mut out = Vec::new();
+        while out.len() < n {
+            let mut a = rng.random::<f64>() * total;
+            let mut k = 0;
+            while k + 1 < rects.len() && a > areas[k] {
+                a -= areas[k];
+                k += 1;
+            }
+            let (c, u, v) = rects[k];
+            let w = c + u * rng.random_range(-1.0..1.0) + v * rng.random_range(-1.0..1.0);
+            let p = pose.inverse_transform_point(&w.into()).coords;
+            if p.norm() > 25.0 || p.norm() < 1.0 || (front_only && p.x < 0.0) {
+                continue;
+            }
+            let noise: f64 = StandardNormal.sample(rng);
+            out.push(p * (1.0 + 0.01 * noise / p.norm()));
+        }
+        out
+    }
+
+    fn rig() -> Vec<Isometry3<f64>> {
+        let r = |roll: f64, pitch: f64, yaw: f64| {
+            UnitQuaternion::from_euler_angles(roll.to_radians(), pitch.to_radians(), yaw.to_radians())
+        };
+        vec![
+            Isometry3::identity(),
+            Isometry3::from_parts(Translation3::new(-0.07, 0.63, -0.35), r(-4.0, 30.0, 92.0)),
+            Isometry3::from_parts(Translation3::new(0.0, -0.46, -0.47), r(-0.5, 30.0, -86.0)),
+        ]
+    }
+
+    fn clouds(truth: &[Isometry3<f64>], seed: u64) -> Vec<Vec<Vector3<f64>>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        vec![
+            sample(&truth[0], 30_000, false, &mut rng),
+            sample(&truth[1], 9_000, true, &mut rng),
+            sample(&truth[2], 9_000, true, &mut rng),
+        ]
+    }
+
+    fn err(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+        ((a.inverse() * b).rotation.angle().to_degrees(), (a.translation.vector - b.translation.vector).norm())
+    }
+
+    /// Side LiDARs pitched 30 degrees down, given as level with yaw 2 degrees and lever arms
+    /// 8-10 cm off (as the OpenCalib guess): the ground pre-alignment and the ICP recover them.
+    #[test]
+    fn static_rig_from_level_guess() {
+        let truth = rig();
+        let cl = clouds(&truth, 11);
+        let guess = |t: &Isometry3<f64>, dyaw: f64, dt: Vector3<f64>| {
+            let (roll, _, yaw) = t.rotation.euler_angles();
+            let _ = roll;
+            Isometry3::from_parts(
+                Translation3::from(t.translation.vector + dt),
+                UnitQuaternion::from_euler_angles(0.0, 0.0, yaw + dyaw.to_radians()),
+            )
+        };
+        let init = vec![
+            truth[0],
+            guess(&truth[1], 2.0, Vector3::new(0.06, -0.05, 0.03)),
+            guess(&truth[2], -2.0, Vector3::new(-0.05, 0.07, -0.04)),
+        ];
+        let r = register_direct(&cl, &init, 0, &DirectConfig::default());
+        assert_eq!(r.vehicle_from_lidar[0], truth[0], "the reference holds the gauge");
+        for s in 1..3 {
+            let (dr0, dt0) = err(&init[s], &truth[s]);
+            let (dr, dt) = err(&r.vehicle_from_lidar[s], &truth[s]);
+            let std_r =
+                (r.covariance[s][(3, 3)] + r.covariance[s][(4, 4)] + r.covariance[s][(5, 5)]).sqrt().to_degrees();
+            let std_t = (r.covariance[s][(0, 0)] + r.covariance[s][(1, 1)] + r.covariance[s][(2, 2)]).sqrt();
+            eprintln!(
+                "sensor {s}: {dr0:.2} deg {:.1} cm -> {dr:.4} deg {:.2} cm (std {std_r:.4} deg {:.2} cm); rms {:.4} -> {:.4} m; {:?}",
+                dt0 * 100.0,
+                dt * 100.0,
+                std_t * 100.0,
+                r.before[s].rms_m,
+                r.after[s].rms_m,
+                r.passes[s]
+            );
+            assert!(r.ground_aligned[s], "sensor {s}: ground pre-alignment not applied");
+            // 1 cm range noise on thousands of points: a converged fit is within hundredths of a
+            // degree and millimetres; the bounds (0.1 deg, 1 cm) are 10x that and 300x / 10x
+            // below the start (30 deg, 10 cm).
+            assert!(dr < 0.1 && dt < 0.01, "sensor {s}: {dr:.4} deg {:.2} cm off", dt * 100.0);
+            // Honest covariance: finite, not zero, and the error within 5 sigma.
+            assert!(std_r.is_finite() && std_r > 0.0 && dr < 5.0 * std_r.max(0.005), "sensor {s}: std {std_r} deg");
+            assert!(std_t.is_finite() && std_t > 0.0 && dt < 5.0 * std_t.max(0.0005), "sensor {s}: std {std_t} m");
+            assert!(r.after[s].rms_m < 0.03 && r.after[s].rms_m < r.before[s].rms_m, "sensor {s}: {:?}", r.after[s]);
+            let last = r.passes[s].last().copied().unwrap_or_default();
+            assert!(last.last_step < 1e-4, "sensor {s}: finest pass did not converge: {last:?}");
+        }
+        // Deterministic: the same input gives the same output, bit for bit.
+        let again = register_direct(&cl, &init, 0, &DirectConfig::default());
+        assert_eq!(again.vehicle_from_lidar, r.vehicle_from_lidar);
+    }
+
+    /// Started at the truth, the registration stays there (no drift from voxel centroids or
+    /// normals).
+    #[test]
+    fn static_rig_started_at_truth_stays() {
+        let truth = rig();
+        let cl = clouds(&truth, 12);
+        let r = register_direct(&cl, &truth, 0, &DirectConfig::default());
+        for (s, t) in truth.iter().enumerate().skip(1) {
+            let (dr, dt) = err(&r.vehicle_from_lidar[s], t);
+            eprintln!("sensor {s}: {dr:.4} deg {:.2} cm", dt * 100.0);
+            // Same noise argument as above; 0.05 deg is the "no drift" bound.
+            assert!(dr < 0.05 && dt < 0.01, "sensor {s}: moved {dr:.4} deg {:.2} cm", dt * 100.0);
+        }
+    }
+
+    /// A sensor without points (or without overlap) keeps its guess and reports nothing
+    /// determined, instead of a confident covariance; the others are unaffected.
+    #[test]
+    fn sensor_without_points_is_undetermined() {
+        let truth = rig();
+        let mut cl = clouds(&truth, 13);
+        cl[2].clear();
+        let r = register_direct(&cl, &truth, 0, &DirectConfig::default());
+        assert_eq!(r.vehicle_from_lidar[2], truth[2]);
+        assert!(!r.ground_aligned[2]);
+        assert_eq!(r.covariance[2], Matrix6::identity());
+        assert_eq!(r.after[2].count, 0);
+        let (dr, dt) = err(&r.vehicle_from_lidar[1], &truth[1]);
+        assert!(dr < 0.05 && dt < 0.01, "sensor 1: {dr:.4} deg {:.2} cm", dt * 100.0);
+    }
+
+    #[test]
+    fn kd_tree_matches_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let pts: Vec<Vector3<f64>> = (0..2000)
+            .map(|_| {
+                Vector3::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0), rng.random_range(-1.0..1.0))
+            })
+            .collect();
+        let tree = KdTree::new(&pts);
+        let mut nb = Vec::new();
+        for _ in 0..200 {
+            let q = Vector3::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), rng.random_range(-2.0..2.0));
+            let mut d: Vec<f64> = pts.iter().map(|p| (p - q).norm_squared()).collect();
+            d.sort_by(f64::total_cmp);
+            let near = tree.nearest(&q, 1.0);
+            match near {
+                Some((j, dj)) => {
+                    assert!((dj - d[0]).abs() < 1e-12 && (tree.pts[j] - q).norm_squared() == dj);
+                }
+                None => assert!(d[0] >= 1.0),
+            }
+            tree.knn(&q, 7, &mut nb);
+            let got: Vec<f64> = nb.iter().map(|x| x.0).collect();
+            assert_eq!(got, d[..7].to_vec());
+        }
+    }
 }

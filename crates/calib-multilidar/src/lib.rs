@@ -48,7 +48,19 @@
 //! sensor's height is set so its ground matches the reference's (a joint fit with one common
 //! slope and one height per sensor), and after the solve a sensor whose ground still
 //! disagrees by more than 5 cm is reported with a warning and the prior's height variance.
-//! This assumes the ground within the target box is flat (a plane, any slope).
+//! This assumes the ground within the target box is flat (a plane, any slope). The refinement
+//! uses a sensor's ground residuals only from views whose ground is a patch at least 1 m wide,
+//! and only for a sensor with five such views: a narrow strip at one range ties the height to
+//! the tilt about the strip and, weighted by its many points, pulled a 10-view left sensor
+//! 0.8 degree off (3-sensor seeds 13 and 15 of session 3). A sensor whose ground plane is
+//! tilted against the reference's by more than 0.3 degree AND by more than 3.7 standard
+//! deviations of the two plane normals (their fit covariances, with a 0.1 degree floor) is
+//! reported and gets the prior's roll and pitch variance.
+//!
+//! Cross-check. In the last round the two-stage solve is run a second time with the
+//! sensor-to-sensor errors free (the per-view registration's answer) and compared with the
+//! refinement's; the difference `d` per sensor is added to its covariances as `d d^T`, and a
+//! difference above 0.5 degree or 8 cm is reported as not trustworthy.
 //!
 //! Covariances are Gauss-Newton covariances scaled by the residual variance; the pair residuals
 //! share views, so the naive pair covariance is multiplied by `M/2` (`M` views), which makes it

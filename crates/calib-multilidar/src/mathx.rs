@@ -129,9 +129,42 @@ pub(crate) fn local_plane(pts: &[Vector3<f64>]) -> Option<(Vector3<f64>, Vector3
     Some((c, vecs.column(0).into_owned(), vals))
 }
 
+/// Most worker threads of [`par_map`].
+const MAX_THREADS: usize = 8;
+
+/// `items.iter().map(f).collect()` on up to `available_parallelism` scoped threads (contiguous
+/// chunks, results in input order, so the output is identical to the sequential map).
+pub(crate) fn par_map<T: Sync, R: Send>(items: &[T], f: impl Fn(usize, &T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(MAX_THREADS).min(items.len());
+    if threads <= 1 {
+        return items.iter().enumerate().map(|(i, x)| f(i, x)).collect();
+    }
+    let chunk = items.len().div_ceil(threads);
+    let f = &f;
+    std::thread::scope(|sc| {
+        let handles: Vec<_> = items
+            .chunks(chunk)
+            .enumerate()
+            .map(|(c, part)| {
+                sc.spawn(move || part.iter().enumerate().map(|(i, x)| f(c * chunk + i, x)).collect::<Vec<R>>())
+            })
+            .collect();
+        // A panicking worker is a bug in `f`; re-raise it here rather than return a partial map.
+        handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn par_map_matches_sequential_map() {
+        let v: Vec<usize> = (0..1001).collect();
+        let want: Vec<usize> = v.iter().map(|x| x * x + 1).collect();
+        assert_eq!(par_map(&v, |i, x| x * x + 1 + (i - x)), want);
+        assert!(par_map(&[] as &[usize], |_, x| *x).is_empty());
+    }
 
     #[test]
     fn chart_round_trip() {

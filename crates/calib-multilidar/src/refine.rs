@@ -60,6 +60,26 @@ pub(crate) fn refine_relative(
 ) -> Vec<Isometry3<f64>> {
     let mut corr = vec![Isometry3::identity(); n_sensors];
     let st2 = cfg.centre_spacing_m.powi(2);
+    // Ground residuals only from views whose ground is a patch, not a strip: a narrow strip at
+    // one range ties the sensor's height to its tilt about the strip (both move the strip
+    // alike) and, weighted by its many points, overrides the target's tilt information with the
+    // strip's small biases (a left sensor with a 0.3-0.5 m strip was pulled 0.8 degree off).
+    // A sensor with only a few such views keeps none: one view's ground would set its tilt.
+    let mut wide_ground: Vec<bool> = views
+        .iter()
+        .map(|v| v.ground_pts.len() >= MIN_GROUND_POINTS && minor_extent_m(&v.ground_pts) >= MIN_GROUND_WIDTH_M)
+        .collect();
+    let mut wide_per_sensor = vec![0usize; n_sensors];
+    for (v, w) in views.iter().zip(&wide_ground) {
+        if *w && v.sensor < n_sensors {
+            wide_per_sensor[v.sensor] += 1;
+        }
+    }
+    for (v, w) in views.iter().zip(wide_ground.iter_mut()) {
+        if wide_per_sensor.get(v.sensor).copied().unwrap_or(0) < MIN_WIDE_GROUND_VIEWS {
+            *w = false;
+        }
+    }
     for it in 0..iterations {
         // Wide gate first so a sensor still off by decimetres is pulled in, then the fine one.
         let gate_floor = INITIAL_GATE_M * GATE_SHRINK.powi(it as i32);
@@ -109,12 +129,12 @@ pub(crate) fn refine_relative(
         }
         let mut h = vec![Matrix6::<f64>::zeros(); n_sensors];
         let mut g = vec![Vector6::<f64>::zeros(); n_sensors];
-        for ((v, pts), gpts) in views.iter().zip(&moved).zip(&moved_ground) {
+        for (vi, ((v, pts), gpts)) in views.iter().zip(&moved).zip(&moved_ground).enumerate() {
             if v.sensor == reference {
                 continue;
             }
             let rinv = v.world_from_vehicle.rotation.inverse();
-            if let Some(pl) = plane.filter(|_| gpts.len() >= MIN_GROUND_POINTS) {
+            if let Some(pl) = plane.filter(|_| wide_ground[vi]) {
                 let nv = rinv * pl.n;
                 for q in gpts {
                     let r = pl.height(q);
@@ -175,6 +195,18 @@ pub(crate) fn refine_relative(
         }
     }
     corr
+}
+
+/// Smallest standard deviation across a view's ground points (m) for its ground residuals in
+/// the refinement: that of a 1 m wide strip.
+const MIN_GROUND_WIDTH_M: f64 = 0.29;
+
+/// Fewest views with a wide ground patch for a sensor's ground residuals in the refinement.
+const MIN_WIDE_GROUND_VIEWS: usize = 5;
+
+/// Standard deviation of `pts` along their middle principal axis (m): the width of a strip.
+fn minor_extent_m(pts: &[Vector3<f64>]) -> f64 {
+    crate::mathx::local_plane(pts).map_or(0.0, |(_, _, ev)| ev[1].max(0.0).sqrt())
 }
 
 /// A sensor's ground height above the reference's (m) and its number of ground points.
@@ -267,12 +299,55 @@ pub(crate) fn ground_offsets(views: &[SensorView], n_sensors: usize, reference: 
     joint_ground(views, &grounds, n_sensors, reference, 0.0).map_or_else(|| vec![None; n_sensors], |(_, o)| o)
 }
 
-/// Per sensor, the angle between the least-squares plane of its ground points (all its views)
-/// and the reference sensor's (rad; `None` without ground). A flat ground patch seen by sensors
-/// placed right gives the same plane; a sensor whose tilt error is hidden by a height error
-/// (both move its view of a distant target the same way) shows the tilt here.
-pub(crate) fn ground_tilts(views: &[SensorView], n_sensors: usize, reference: usize) -> Vec<Option<f64>> {
-    let normal = |s: usize| -> Option<Vector3<f64>> {
+/// Floor of the standard deviation of a ground-plane normal (rad): ground roughness and the
+/// pose errors shared by the points of one sweep are not in the point-count statistics.
+const GROUND_NORMAL_FLOOR_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
+
+/// A ground tilt of one sensor against the reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct GroundTilt {
+    /// Angle between the two planes (rad).
+    pub(crate) angle_rad: f64,
+    /// The angle in standard deviations of the difference of the two plane normals (the
+    /// square root of its 2-dof chi-square).
+    pub(crate) sigmas: f64,
+}
+
+/// Plane fit of `pts` with the covariance of its unit normal (tangent-plane, 3 x 3 of rank 2):
+/// `lambda_0 / N (u1 u1^T / lambda_1 + u2 u2^T / lambda_2)` for the scatter eigenvalues
+/// `lambda_0 <= lambda_1 <= lambda_2` and in-plane axes `u1, u2`, plus the floor. A narrow strip
+/// of ground (small `lambda_1`) gives a normal that is poorly known across the strip.
+fn plane_with_cov(pts: &[Vector3<f64>]) -> Option<(Vector3<f64>, nalgebra::Matrix3<f64>)> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let c = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
+    let mut m = nalgebra::Matrix3::zeros();
+    for p in pts {
+        let d = p - c;
+        m += d * d.transpose();
+    }
+    m /= pts.len() as f64;
+    let (vals, vecs) = crate::mathx::sym_eigen_sorted(&m);
+    let n = vecs.column(0).into_owned();
+    let n = if n.z < 0.0 { -n } else { n };
+    let f2 = GROUND_NORMAL_FLOOR_RAD.powi(2);
+    let mut cov = nalgebra::Matrix3::zeros();
+    for k in 1..3 {
+        let u = vecs.column(k).into_owned();
+        let v = vals[0].max(0.0) / (pts.len() as f64 * vals[k].max(1e-12)) + f2;
+        cov += u * u.transpose() * v;
+    }
+    Some((n, cov))
+}
+
+/// Per sensor, the tilt of the least-squares plane of its ground points (all its views)
+/// against the reference sensor's (`None` without ground). A flat ground patch seen by sensors
+/// placed right gives the same plane within the fit's uncertainty; a sensor whose tilt error
+/// is hidden by a height error (both move its view of a distant target the same way) shows the
+/// tilt here, if its ground is wide enough to show it.
+pub(crate) fn ground_tilts(views: &[SensorView], n_sensors: usize, reference: usize) -> Vec<Option<GroundTilt>> {
+    let fit = |s: usize| {
         let pts: Vec<Vector3<f64>> = views
             .iter()
             .filter(|v| v.sensor == s && v.ground_pts.len() >= MIN_GROUND_POINTS)
@@ -281,9 +356,23 @@ pub(crate) fn ground_tilts(views: &[SensorView], n_sensors: usize, reference: us
         if pts.len() < 2 * MIN_GROUND_POINTS {
             return None;
         }
-        let (_, n, _) = crate::mathx::local_plane(&pts)?;
-        Some(if n.z < 0.0 { -n } else { n })
+        plane_with_cov(&pts)
     };
-    let Some(nr) = normal(reference) else { return vec![None; n_sensors] };
-    (0..n_sensors).map(|s| normal(s).map(|n| n.dot(&nr).clamp(-1.0, 1.0).acos())).collect()
+    let Some((nr, cr)) = fit(reference) else { return vec![None; n_sensors] };
+    (0..n_sensors)
+        .map(|s| {
+            let (n, c) = fit(s)?;
+            let angle_rad = n.dot(&nr).clamp(-1.0, 1.0).acos();
+            // Difference of the normals in the reference's tangent plane, with both covariances.
+            let d = n - nr;
+            let cov = c + cr;
+            let (vals, vecs) = crate::mathx::sym_eigen_sorted(&cov);
+            let mut chi2 = 0.0;
+            for k in 1..3 {
+                let u = vecs.column(k).into_owned();
+                chi2 += u.dot(&d).powi(2) / vals[k].max(1e-18);
+            }
+            Some(GroundTilt { angle_rad, sigmas: chi2.sqrt() })
+        })
+        .collect()
 }

@@ -237,16 +237,15 @@ pub(crate) fn build_surfels(union: &[Vector3<f64>], spacing: f64, cfg: &Registra
     let centres = voxel_downsample(union, spacing);
     let grid = Grid::new(union, spacing);
     let r2 = spacing * spacing;
-    let mut out = Vec::with_capacity(centres.len());
-    let mut nb = Vec::new();
-    for c in &centres {
-        nb.clear();
+    // Independent per centre: threads over centres, results in centre order.
+    let fitted = crate::mathx::par_map(&centres, |_, c| {
+        let mut nb = Vec::new();
         grid.for_each_near(c, |j| {
             if (union[j] - c).norm_squared() <= r2 {
                 nb.push(union[j]);
             }
         });
-        let Some((mut x, mut n, mut ev)) = crate::mathx::local_plane(&nb) else { continue };
+        let (mut x, mut n, mut ev) = crate::mathx::local_plane(&nb)?;
         let mut n_inl = nb.len();
         for _ in 0..3 {
             let gate = (2.0 * ev[0].sqrt()).max(2.0 * cfg.sigma_floor_m);
@@ -257,11 +256,13 @@ pub(crate) fn build_surfels(union: &[Vector3<f64>], spacing: f64, cfg: &Registra
         }
         // Planar and not a mixture of faces: most of the neighbourhood on the plane.
         let on_plane = n_inl as f64 >= SURFEL_INLIER_FRACTION * nb.len() as f64;
-        if n_inl >= MIN_SURFEL_POINTS && on_plane && ev[0] < cfg.planarity_ratio * ev[1] {
-            out.push(Surfel { x, n, sigma_n: ev[0].sqrt().max(cfg.sigma_floor_m) });
-        }
-    }
-    out
+        (n_inl >= MIN_SURFEL_POINTS && on_plane && ev[0] < cfg.planarity_ratio * ev[1]).then(|| Surfel {
+            x,
+            n,
+            sigma_n: ev[0].sqrt().max(cfg.sigma_floor_m),
+        })
+    });
+    fitted.into_iter().flatten().collect()
 }
 
 /// Robust point-to-plane Gauss-Newton steps of one view against the surfels. Each point goes
@@ -392,7 +393,6 @@ pub fn register(
         norm: Vec::new(),
         pk: vec![1.0 / (k as f64 * (1.0 + gamma)); k],
     };
-    let mut resp_buf = Vec::new();
     for _ in 0..cfg.iterations_isotropic {
         mix.refresh(cfg);
         // Beyond 3 of the largest current sigmas a component's weight is below 1 %.
@@ -400,7 +400,10 @@ pub fn register(
         let cutoff = 3.0 * smax.min(cfg.sigma0_m);
         let grid = Grid::new(&mix.x, cutoff);
         let mut glob = vec![Acc::zero(); k];
-        for (j, v) in views.iter().enumerate() {
+        // E-step and per-view M-step: independent per view given the mixture (threads over
+        // views); the mixture statistics are then summed in view order.
+        let per_view: Vec<(Vec<Acc>, Isometry3<f64>)> = crate::mathx::par_map(views, |j, v| {
+            let mut resp_buf = Vec::new();
             let tv = transform_pts(&tr[j], v);
             let mut acc = vec![Acc::zero(); k];
             for (p, q) in v.iter().zip(&tv) {
@@ -417,6 +420,9 @@ pub fn register(
             } else {
                 procrustes(&acc, &mix).unwrap_or(tr[j])
             };
+            (acc, new_t)
+        });
+        for (j, (acc, new_t)) in per_view.into_iter().enumerate() {
             tr[j] = new_t;
             let r = new_t.rotation.to_rotation_matrix().into_inner();
             let t = new_t.translation.vector;
@@ -457,8 +463,10 @@ pub fn register(
         }
         let sx: Vec<Vector3<f64>> = surfels.iter().map(|s| s.x).collect();
         let grid = Grid::new(&sx, cfg.centre_spacing_m);
-        for (j, v) in views.iter().enumerate() {
-            let (t, rms) = point_to_plane(v, &surfels, &grid, cfg.centre_spacing_m, &tr[j], cfg.huber_m);
+        let moved = crate::mathx::par_map(views, |j, v| {
+            point_to_plane(v, &surfels, &grid, cfg.centre_spacing_m, &tr[j], cfg.huber_m)
+        });
+        for (j, (t, rms)) in moved.into_iter().enumerate() {
             tr[j] = t;
             view_rms_m[j] = rms;
         }

@@ -184,9 +184,13 @@ fn opencalib_scenes_agree() {
             for b in a + 1..3 {
                 let (r, t) = err(&results[a][s], &results[b][s]);
                 eprintln!("sensor {s}: scenes {a}/{b} differ by {r:.3} deg {t:.2} cm");
-                // Observed spread 0.3-0.4 deg and 2-7 cm (the right LiDAR slides along the
-                // road, where its view has the least structure); bounds 1.5x that.
-                assert!(r < 0.6 && t < 10.0, "sensor {s}: scenes {a}/{b} differ by {r:.3} deg {t:.2} cm");
+                // Observed largest differences (coarse-to-fine ICP ending at 0.1 m voxels): left
+                // 0.22 deg / 1.3 cm, right 0.14 deg / 2.2 cm; Open3D point-to-plane ICP on the
+                // same scenes 0.21 / 3.1 and 0.18 / 4.2. Bounds 1.5x ours (0.33 deg, 3.3 cm):
+                // above the reported 1-sigma (0.05-0.08 deg, 1.0-1.4 cm) times the ~2 that the
+                // largest of three pairwise differences reaches, and failed by the single-scale
+                // ICP this replaced (0.40 deg / 2.1 cm, 0.32 deg / 6.8 cm).
+                assert!(r < 0.33 && t < 3.3, "sensor {s}: scenes {a}/{b} differ by {r:.3} deg {t:.2} cm");
             }
         }
     }
