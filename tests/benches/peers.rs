@@ -271,8 +271,8 @@ fn multilidar() {
             })
             .collect();
         let mut m = serde_json::Map::new();
-        for s in 1..3 {
-            m.insert(s.to_string(), serde_json::json!(rows(&sensors[s])));
+        for (s, t) in sensors.iter().enumerate().skip(1) {
+            m.insert(s.to_string(), serde_json::json!(rows(t)));
         }
         starts.insert(scene.to_string(), serde_json::Value::Object(m));
         ours.push(sensors);
@@ -321,7 +321,7 @@ fn multilidar() {
                 .map(|v| {
                     let t =
                         iso_rows(&v["T"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>());
-                    vec![nalgebra::Isometry3::identity(), t.clone(), t]
+                    vec![nalgebra::Isometry3::identity(), t, t]
                 })
                 .collect();
             let (sr, st) = spread(&per_scene, s);
