@@ -10,12 +10,14 @@
 //! Modules: [`so3`] and [`se3`] (Lie-group helpers on nalgebra types; SE(3) tangents are
 //! `[rho; phi]`, translation first), [`robust`] (Huber / Cauchy / Tukey for IRLS), [`lm`] (dense
 //! Levenberg-Marquardt on manifolds), [`stats`], [`geodesic`] (icosphere coverage masks),
-//! `testing` (feature `testing`: numeric-Jacobian checker), and `camera`.
+//! `testing` (feature `testing`: numeric-Jacobian checker), [`hash`] (a fast hasher for integer
+//! grid keys), and `camera`.
 #![deny(missing_docs)]
 
 pub mod camera;
 mod error;
 pub mod geodesic;
+pub mod hash;
 pub mod lm;
 pub mod robust;
 pub mod se3;

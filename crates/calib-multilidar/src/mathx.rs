@@ -3,6 +3,7 @@
 //! calib-core does not yet provide SE(3) helpers with the decoupled parameterisation used here;
 //! these are candidates for moving there (the lead decides).
 
+use calib_core::hash::IntHashMap;
 use nalgebra::{Isometry3, Matrix3, SymmetricEigen, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// Wraps an angle to (-pi, pi].
@@ -56,14 +57,14 @@ pub(crate) fn voxel_key(p: &Vector3<f64>, cell: f64) -> (i64, i64, i64) {
 /// A uniform-grid spatial hash over a fixed point set, for radius queries.
 pub(crate) struct Grid {
     cell: f64,
-    map: std::collections::HashMap<(i64, i64, i64), Vec<usize>>,
+    map: IntHashMap<(i64, i64, i64), Vec<usize>>,
 }
 
 impl Grid {
     /// Builds a grid with the given cell size (m) over `pts`.
     pub(crate) fn new(pts: &[Vector3<f64>], cell: f64) -> Self {
-        let mut map: std::collections::HashMap<(i64, i64, i64), Vec<usize>> =
-            std::collections::HashMap::with_capacity(pts.len());
+        let mut map: IntHashMap<(i64, i64, i64), Vec<usize>> =
+            IntHashMap::with_capacity_and_hasher(pts.len(), Default::default());
         for (i, p) in pts.iter().enumerate() {
             map.entry(voxel_key(p, cell)).or_default().push(i);
         }
@@ -91,7 +92,7 @@ impl Grid {
 /// Voxel-grid downsampling: the centroid of the points in each occupied voxel, sorted by key so
 /// the result does not depend on hash order.
 pub(crate) fn voxel_downsample(pts: &[Vector3<f64>], cell: f64) -> Vec<Vector3<f64>> {
-    let mut map: std::collections::HashMap<(i64, i64, i64), (Vector3<f64>, usize)> = std::collections::HashMap::new();
+    let mut map: IntHashMap<(i64, i64, i64), (Vector3<f64>, usize)> = IntHashMap::default();
     for p in pts {
         let e = map.entry(voxel_key(p, cell)).or_insert((Vector3::zeros(), 0));
         e.0 += p;

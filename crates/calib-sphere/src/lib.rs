@@ -41,7 +41,6 @@ pub mod conic;
 mod detect;
 mod error;
 mod extrinsic;
-mod hash;
 pub mod image;
 mod lidar;
 

@@ -14,7 +14,7 @@ use rand::Rng;
 
 use crate::error::SphereError;
 
-type HashMap<K, V> = crate::hash::IntHashMap<K, V>;
+type HashMap<K, V> = calib_core::hash::IntHashMap<K, V>;
 
 /// One LiDAR sweep. `ray_ids` (one per point), when given, identify the firing direction
 /// (beam x column for a spinning sensor, pixel index for a solid-state one); they let a
