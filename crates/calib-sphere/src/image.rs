@@ -126,18 +126,7 @@ impl GreyImage {
 
     /// Bilinear sample at a sub-pixel position; `None` outside the image.
     pub fn bilinear(&self, u: f64, v: f64) -> Option<f64> {
-        if !(u >= 0.0 && v >= 0.0 && u <= (self.width - 1) as f64 && v <= (self.height - 1) as f64) {
-            return None;
-        }
-        let x0 = u.floor() as isize;
-        let y0 = v.floor() as isize;
-        let fx = u - x0 as f64;
-        let fy = v - y0 as f64;
-        let a = self.at(x0, y0) as f64;
-        let b = self.at(x0 + 1, y0) as f64;
-        let c = self.at(x0, y0 + 1) as f64;
-        let d = self.at(x0 + 1, y0 + 1) as f64;
-        Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
+        bilinear_sample(self.width, self.height, u, v, |x, y| self.at(x, y))
     }
 
     /// Separable Gaussian blur with standard deviation `sigma_px` (kernel radius 3 sigma).
@@ -341,18 +330,7 @@ impl<'a> LazyBlur<'a> {
     /// (same arithmetic as [`GreyImage::bilinear`]).
     pub fn bilinear(&mut self, u: f64, v: f64) -> Option<f64> {
         let (w, h) = (self.width, self.height);
-        if !(u >= 0.0 && v >= 0.0 && u <= (w - 1) as f64 && v <= (h - 1) as f64) {
-            return None;
-        }
-        let x0 = u.floor() as isize;
-        let y0 = v.floor() as isize;
-        let fx = u - x0 as f64;
-        let fy = v - y0 as f64;
-        let a = self.at(x0, y0) as f64;
-        let b = self.at(x0 + 1, y0) as f64;
-        let c = self.at(x0, y0 + 1) as f64;
-        let d = self.at(x0 + 1, y0 + 1) as f64;
-        Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
+        bilinear_sample(w, h, u, v, |x, y| self.at(x, y))
     }
 }
 
@@ -692,6 +670,29 @@ pub fn convex_hull_area(points: &[(i64, i64)]) -> f64 {
         a += x0 * y1 - x1 * y0;
     }
     a.abs() as f64 / 2.0
+}
+
+/// Bilinear interpolation of `at` (clamped pixel access) at a sub-pixel position of a
+/// `width x height` image; `None` outside it.
+fn bilinear_sample(
+    width: usize,
+    height: usize,
+    u: f64,
+    v: f64,
+    mut at: impl FnMut(isize, isize) -> f32,
+) -> Option<f64> {
+    if !(u >= 0.0 && v >= 0.0 && u <= (width - 1) as f64 && v <= (height - 1) as f64) {
+        return None;
+    }
+    let x0 = u.floor() as isize;
+    let y0 = v.floor() as isize;
+    let fx = u - x0 as f64;
+    let fy = v - y0 as f64;
+    let a = at(x0, y0) as f64;
+    let b = at(x0 + 1, y0) as f64;
+    let c = at(x0, y0 + 1) as f64;
+    let d = at(x0 + 1, y0 + 1) as f64;
+    Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
 }
 
 #[cfg(test)]
