@@ -24,12 +24,14 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
-use calib_core::camera::Pinhole;
 use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
-use calib_sphere::{DetectorConfig, Image, PixelFormat, detect_sphere};
+use calib_sphere::{Image, PixelFormat, detect_sphere};
 use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+
+#[path = "../../crates/calib-sphere/tests/common/spherecalib.rs"]
+mod spherecalib;
 
 fn root() -> PathBuf {
     arbicalib_tests::workspace_root()
@@ -124,18 +126,9 @@ fn perspective() {
 }
 
 fn sphere() {
-    let dir = shared().join("data/spherecalib/examples/example3/data2D");
-    // SphereCalib example 3, camera C1 (the .mat intrinsics; MATLAB's 1-based principal point
-    // shifted by -1), the ball's radius and the depth range of the real-data parameter file.
-    let cam = Pinhole::new(4531.309970455, 4528.795889127, 656.8552390521, 617.0051258836).unwrap();
-    let cfg = DetectorConfig {
-        radius_m: 0.3,
-        min_depth_m: 4.0,
-        max_depth_m: 9.0,
-        max_rms_px: 1.5,
-        inlier_px: 2.0,
-        ..DetectorConfig::default()
-    };
+    let ex3 = spherecalib::example3(&shared().join("data"));
+    let cam = spherecalib::camera(1);
+    let cfg = spherecalib::detector_config();
     // The same radius range for OpenCV: the ball's apparent radius at the far and near depth.
     let (rmin, rmax) = (cam.fx * 0.3 / 9.0, cam.fx * 0.3 / 4.0);
     println!("\n## sphere image detection, real SphereCalib C1 images (1280x1024), one image at a time");
@@ -143,11 +136,8 @@ fn sphere() {
         "| image | ours (ms) | centre (px) | OpenCV Hough+fitEllipse (ms) | OpenCV centre (px) | centre difference (px) |"
     );
     println!("|---|---|---|---|---|---|");
-    // Images whose C1/C2 files are swapped upstream are taken from the other file (see
-    // scripts/sphere/spherecalib_to_mcap.py).
-    let paths: Vec<PathBuf> = (1..=8usize)
-        .map(|s| dir.join(format!("C{}_S{s}.png", if [2, 3, 4, 6].contains(&s) { 2 } else { 1 })))
-        .collect();
+    // Images whose C1/C2 files are swapped upstream are taken from the other file.
+    let paths: Vec<PathBuf> = (1..=spherecalib::SCENES).map(|s| spherecalib::image_path(&ex3, 1, s)).collect();
     let mut args = vec![format!("{rmin:.1}"), format!("{rmax:.1}")];
     args.extend(paths.iter().map(|p| p.display().to_string()));
     let theirs = peer("sphere_opencv_detect.py", &args);
@@ -215,7 +205,6 @@ fn spread(per_scene: &[Vec<nalgebra::Isometry3<f64>>], s: usize) -> (f64, f64) {
 }
 
 fn multilidar() {
-    use calib_bag::{BagReader, BagWriter, Qos, ReadOptions, WriteOptions};
     let data = shared().join("data/opencalib_lidar2lidar");
     let src = data.join("mcap_auto_calib_3scenes/mcap_auto_calib_3scenes.mcap");
     let node = arbicalib_tests::sibling_binary("multilidar_calibrator").unwrap_or_else(|e| panic!("{e}"));
@@ -227,19 +216,7 @@ fn multilidar() {
     for (k, scene) in scenes.iter().enumerate() {
         // scene k = the k-th message of every topic
         let bag = dir.path().join(format!("scene{k}.mcap"));
-        let mut r = BagReader::open(&src, ReadOptions::default()).unwrap();
-        let mut w = BagWriter::create(&bag, WriteOptions::default()).unwrap();
-        let mut seen = std::collections::BTreeMap::<String, usize>::new();
-        while let Some(m) = r.next() {
-            let m = m.unwrap();
-            let n = seen.entry(m.channel.topic.clone()).or_default();
-            if *n == k {
-                w.add_topic(&m.channel.topic, &m.channel.type_name, Qos::SENSOR).unwrap();
-                w.write_raw(&m.channel.topic, m.log_time, m.publish_time, m.data).unwrap();
-            }
-            *n += 1;
-        }
-        w.finish().unwrap();
+        calib_bag::copy_messages(&src, &bag, |_, i| i == k).unwrap();
         let out = dir.path().join(format!("out{k}"));
         let t = Instant::now();
         let o = Command::new(&node)

@@ -227,3 +227,40 @@ proptest! {
         let _ = calib_bag::cdr::decode::<calib_msgs::arbicalib_msgs::CameraCalibration>(&b);
     }
 }
+
+#[test]
+fn copy_messages_keeps_bytes_times_types_and_qos_of_the_selection() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("src.mcap");
+    let dst = dir.path().join("dst.mcap");
+    write_bag(&src, Compression::Zstd, 4096, 30);
+    // The second message of every topic: /imu at 1010 ns, /points (every tenth imu) at 1105 ns.
+    let n = calib_bag::copy_messages(&src, &dst, |_, i| i == 1).unwrap();
+    assert_eq!(n, 2);
+    let all = read_all(&src, ReadOptions::default()).unwrap();
+    let got = read_all(&dst, ReadOptions::default()).unwrap();
+    let imu1 = all.iter().filter(|m| m.0 == "/imu").nth(1).unwrap();
+    let pts1 = all.iter().filter(|m| m.0 == "/points").nth(1).unwrap();
+    assert_eq!(got, vec![imu1.clone(), pts1.clone()]);
+    let channels = |p: &std::path::Path| {
+        let mut r = BagReader::open(p, ReadOptions::default()).unwrap();
+        let mut c = std::collections::BTreeMap::new();
+        r.for_each(|m| {
+            let q = m.channel.metadata.get("offered_qos_profiles").and_then(|q| Qos::from_rosbag2_yaml(q));
+            c.insert(m.channel.topic.clone(), (m.channel.type_name.clone(), q, m.channel.schema.clone()));
+            Ok(())
+        })
+        .unwrap();
+        c
+    };
+    assert_eq!(channels(&src), channels(&dst));
+    // Nothing selected: an empty but valid bag.
+    assert_eq!(calib_bag::copy_messages(&src, &dst, |_, _| false).unwrap(), 0);
+    assert!(read_all(&dst, ReadOptions::default()).unwrap().is_empty());
+    // A missing source is an error naming it, and no destination is left behind.
+    let missing = dir.path().join("missing.mcap");
+    let other = dir.path().join("other.mcap");
+    let e = calib_bag::copy_messages(&missing, &other, |_, _| true).unwrap_err();
+    assert!(e.to_string().contains("missing.mcap"), "{e}");
+    assert!(!other.exists());
+}

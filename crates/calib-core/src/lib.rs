@@ -11,12 +11,13 @@
 //! `[rho; phi]`, translation first), [`robust`] (Huber / Cauchy / Tukey for IRLS), [`lm`] (dense
 //! Levenberg-Marquardt on manifolds), [`stats`], [`geodesic`] (icosphere coverage masks),
 //! `testing` (feature `testing`: numeric-Jacobian checker), [`hash`] (a fast hasher for integer
-//! grid keys), and `camera`.
+//! grid keys), [`geometry`] (Kabsch alignment, algebraic sphere fit), and `camera`.
 #![deny(missing_docs)]
 
 pub mod camera;
 mod error;
 pub mod geodesic;
+pub mod geometry;
 pub mod hash;
 pub mod lm;
 pub mod robust;

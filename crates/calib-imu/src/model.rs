@@ -180,17 +180,7 @@ fn null_vector(rows: &[DVector<f64>]) -> Option<DVector<f64>> {
 
 /// Sphere fit `|y - b| = r` -> `(r I, b)`.
 fn sphere_fit(y: &[Vector3<f64>]) -> Option<(Matrix3<f64>, Vector3<f64>)> {
-    let mut ata = Matrix4::<f64>::zeros();
-    let mut atb = Vector4::<f64>::zeros();
-    for p in y {
-        let a = Vector4::new(2.0 * p.x, 2.0 * p.y, 2.0 * p.z, 1.0);
-        ata += a * a.transpose();
-        atb += a * p.norm_squared();
-    }
-    let x = ata.cholesky()?.solve(&atb);
-    let b = Vector3::new(x[0], x[1], x[2]);
-    let r2 = x[3] + b.norm_squared();
-    (r2 > 0.0).then(|| (Matrix3::identity() * r2.sqrt(), b))
+    calib_core::geometry::algebraic_sphere(y).map(|(b, r)| (Matrix3::identity() * r, b))
 }
 
 /// Centre of the best-fit sphere.

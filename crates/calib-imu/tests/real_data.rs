@@ -2,65 +2,25 @@
 //! (`../shared/data/sensor_fusion_mpu6050_hmc5883l/data/set-2` beside the repository, EUPL-1.2, sunsided/sensor-fusion).
 //! Fails (not skips) when the data directory is absent.
 //!
-//! Axis notes from the data set's README: the accelerometer reports -1 g on the axis pointing up
-//! (the gravity vector), so it is negated into the ROS specific-force convention; units are g
-//! (accelerometer) and gauss (magnetometer, 1 G = 1e-4 T). The gyroscope is in raw counts with
-//! a bias and a flipped x sign, so it is not used.
+//! Data loading and axis conventions: `tests/common/set2.rs`.
 use calib_imu::{Calibrator, Config, DetectionConfig, Observation, Refusal};
 use nalgebra::Vector3;
 use std::path::Path;
 
-/// The recordings, in `../shared/data` beside the repository (CI lays shared/ there).
-fn data_dir() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/sensor_fusion_mpu6050_hmc5883l/data/set-2")
-}
-const G0: f64 = 9.80665;
-
-/// Parse `t_s,x,y,z` rows (header skipped) scaled by `scale`.
-fn read_csv(path: &Path, scale: f64) -> Option<Vec<(f64, Vector3<f64>)>> {
-    let text = std::fs::read_to_string(path).ok()?;
-    let mut out = Vec::new();
-    for line in text.lines().skip(1) {
-        let v: Vec<f64> = line.split(',').filter_map(|s| s.trim().parse().ok()).collect();
-        if v.len() == 4 {
-            out.push((v[0], Vector3::new(v[1], v[2], v[3]) * scale));
-        }
-    }
-    Some(out)
-}
+#[path = "common/set2.rs"]
+mod set2;
+use set2::{G0, ROTATIONS, STATIC};
 
 /// `(name, accelerometer samples, magnetometer samples)` of one recording.
-type Recording = (String, Vec<(f64, Vector3<f64>)>, Vec<(f64, Vector3<f64>)>);
-
-/// The rotation recordings the issue calibrates on (one magnetic environment).
-const ROTATIONS: [&str; 6] = [
-    "full-sphere",
-    "rotate-ccw-around-x-pointing-forward",
-    "rotate-ccw-around-x-pointing-up",
-    "rotate-ccw-around-y-pointing-left",
-    "rotate-ccw-around-z-pointing-up",
-    "roll-and-tilt-at-45-90",
-];
-/// Static recordings, made under other magnetic conditions (field magnitudes ~16 % apart for
-/// the same pose): judged on the accelerometer only.
-const STATIC: [&str; 3] = [
-    "unmoved-with-x-pointing-forward",
-    "unmoved-with-z-pointing-front-and-x-up",
-    "unmoved-with-z-pointing-front-and-y-down",
-];
+type Recording = (String, set2::Series, set2::Series);
 
 fn load(names: &[&str]) -> Vec<Recording> {
-    let root = data_dir();
+    let root = set2::set2(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
     names
         .iter()
         .map(|n| {
-            let dir = root.join(n);
-            let acc = read_csv(&dir.join("mpu6050_accelerometer.csv"), -G0);
-            let mag = read_csv(&dir.join("hmc5883l_compass.csv"), 1e-4);
-            match (acc, mag) {
-                (Some(a), Some(m)) => (n.to_string(), a, m),
-                _ => panic!("real data missing or unreadable under {}", dir.display()),
-            }
+            let (acc, mag) = set2::recording(&root, n);
+            (n.to_string(), acc, mag)
         })
         .collect()
 }

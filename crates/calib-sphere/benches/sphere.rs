@@ -17,6 +17,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+#[path = "../tests/common/spherecalib.rs"]
+mod spherecalib;
+
 fn image_detection(c: &mut Criterion) {
     let cam = Pinhole::new(1000.0, 1000.0, 640.0, 512.0).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -72,47 +75,22 @@ fn lidar_centre(c: &mut Criterion) {
 /// and file reading outside the timing): detection in both sensors, collection, solve with
 /// leave-one-out.
 fn real_data(c: &mut Criterion) {
-    use calib_sphere::{Calibrator, Config, Observation};
-    let dir =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/spherecalib/examples/example3");
+    use calib_sphere::{Calibrator, Observation};
+    let dir = spherecalib::example3(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
     if !dir.exists() {
         eprintln!("real data missing at {}: skipping the real-data bench", dir.display());
         return;
     }
-    let mut scenes = Vec::new();
-    for s in 1..=8usize {
-        let cam_file = if [2, 3, 4, 6].contains(&s) { 2 } else { 1 };
-        let img = image::open(dir.join(format!("data2D/C{cam_file}_S{s}.png"))).unwrap().to_rgb8();
-        let (w, h) = img.dimensions();
-        let img = Image::new(w as usize, h as usize, PixelFormat::Rgb8, img.into_raw()).unwrap();
-        let text = std::fs::read_to_string(dir.join(format!("data3D/L1_S{s}.xyz"))).unwrap();
-        let points = text
-            .lines()
-            .filter_map(|l| {
-                let v: Vec<f64> = l.split_whitespace().filter_map(|t| t.parse().ok()).collect();
-                (v.len() >= 3).then(|| Vector3::new(v[0], v[1], v[2]))
-            })
-            .collect();
-        scenes.push((img, Sweep { points, ray_ids: None }));
-    }
-    let cam = Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap();
-    let cfg = Config {
-        radius_m: 0.3,
-        detector: DetectorConfig {
-            radius_m: 0.3,
-            min_depth_m: 4.0,
-            max_depth_m: 9.0,
-            max_rms_px: 1.5,
-            inlier_px: 2.0,
-            ..DetectorConfig::default()
-        },
-        max_lever_arm_m: 5.0,
-        lidar: LidarConfig { roi_min_x_m: None, roi_max_range_m: 15.0, inlier_m: 0.03, ..LidarConfig::default() },
-        min_scenes_ready: 6,
-        min_quadrants_ready: 1,
-        min_depth_span_m: 0.0,
-        ..Config::default()
-    };
+    let scenes: Vec<(Image, Sweep)> = (1..=spherecalib::SCENES)
+        .map(|s| {
+            let img = image::open(spherecalib::image_path(&dir, 1, s)).unwrap().to_rgb8();
+            let (w, h) = img.dimensions();
+            let img = Image::new(w as usize, h as usize, PixelFormat::Rgb8, img.into_raw()).unwrap();
+            (img, spherecalib::sweep(&dir, s))
+        })
+        .collect();
+    let cam = spherecalib::camera(1);
+    let cfg = spherecalib::config();
     let mut g = c.benchmark_group("real_spherecalib_c1");
     g.sample_size(10);
     g.bench_function("eight_scenes_and_solve", |b| {

@@ -7,41 +7,12 @@
 use std::path::Path;
 use std::time::Instant;
 
-use calib_core::camera::Pinhole;
-use calib_sphere::{
-    Calibrator, Config, DetectorConfig, Image, LidarConfig, Observation, PixelFormat, Sweep, detect_lidar_sphere,
-    detect_sphere,
-};
-use nalgebra::Vector3;
+use calib_sphere::{Calibrator, Image, Observation, PixelFormat, detect_lidar_sphere, detect_sphere};
 use rand::SeedableRng;
 
-fn camera(cam: usize) -> Pinhole {
-    if cam == 1 {
-        Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap()
-    } else {
-        Pinhole::new(4548.395994170, 4544.407819680, 703.2156663100, 609.2315252000).unwrap()
-    }
-}
-
-fn config() -> Config {
-    Config {
-        radius_m: 0.3,
-        detector: DetectorConfig {
-            min_depth_m: 4.0,
-            max_depth_m: 9.0,
-            max_rms_px: 1.5,
-            inlier_px: 2.0,
-            max_seeds: 4,
-            ..DetectorConfig::default()
-        },
-        max_lever_arm_m: 5.0,
-        lidar: LidarConfig { roi_min_x_m: None, roi_max_range_m: 15.0, inlier_m: 0.03, ..LidarConfig::default() },
-        min_scenes_ready: 6,
-        min_quadrants_ready: 1,
-        min_depth_span_m: 0.0,
-        ..Config::default()
-    }
-}
+#[path = "../tests/common/spherecalib.rs"]
+mod spherecalib;
+use spherecalib::{camera, config};
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
@@ -64,27 +35,13 @@ fn min(v: &[f64]) -> f64 {
 
 fn main() {
     let repeats: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(3);
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/spherecalib/examples/example3");
-    let mut scans = Vec::new();
-    for s in 1..=8usize {
-        let text = std::fs::read_to_string(dir.join(format!("data3D/L1_S{s}.xyz"))).unwrap();
-        let points: Vec<Vector3<f64>> = text
-            .lines()
-            .filter_map(|l| {
-                let v: Vec<f64> = l.split_whitespace().filter_map(|t| t.parse().ok()).collect();
-                (v.len() >= 3).then(|| Vector3::new(v[0], v[1], v[2]))
-            })
-            .collect();
-        scans.push(Sweep { points, ray_ids: None });
-    }
-    let mut full_cfg = config();
-    full_cfg.detector.radius_m = 0.3;
-    full_cfg.lidar.radius_m = 0.3;
+    let dir = spherecalib::example3(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
+    let scans: Vec<_> = (1..=spherecalib::SCENES).map(|s| spherecalib::sweep(&dir, s)).collect();
+    let full_cfg = config();
     for cam in [1usize, 2] {
         let mut imgs = Vec::new();
         for s in 1..=8usize {
-            let file_cam = if [2, 3, 4, 6].contains(&s) { 3 - cam } else { cam };
-            let img = image::open(dir.join(format!("data2D/C{file_cam}_S{s}.png"))).unwrap().to_rgb8();
+            let img = image::open(spherecalib::image_path(&dir, cam, s)).unwrap().to_rgb8();
             let (w, h) = img.dimensions();
             imgs.push(Image::new(w as usize, h as usize, PixelFormat::Rgb8, img.into_raw()).unwrap());
         }

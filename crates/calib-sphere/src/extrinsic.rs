@@ -11,13 +11,11 @@
 //! both inside RANSAC (5-scene EPnP and 3-scene Kabsch hypotheses) from 6 scenes on; the
 //! candidate with the most pixel inliers (then the smallest median error) starts the LM.
 use calib_core::camera::CameraModel;
+use calib_core::geometry::kabsch;
 use calib_core::lm::{self, LeastSquaresProblem, LmConfig, Termination};
 use calib_core::robust::RobustLoss;
 use calib_core::{se3, so3};
-use nalgebra::{
-    DMatrix, DVector, Isometry3, Matrix2, Matrix2x3, Matrix3, Matrix6, SymmetricEigen, Translation3, UnitQuaternion,
-    Vector2, Vector3,
-};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix2, Matrix2x3, Matrix3, Matrix6, SymmetricEigen, Vector2, Vector3};
 use rand::Rng;
 
 use crate::error::SphereError;
@@ -137,29 +135,6 @@ pub struct ExtrinsicSolution {
     pub leave_one_out: Option<LeaveOneOut>,
     /// Solver termination of the final solve.
     pub termination: Termination,
-}
-
-/// Kabsch / Umeyama without scale: `(R, t)` minimising `sum |b - (R a + t)|^2`.
-pub fn kabsch(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> Option<Isometry3<f64>> {
-    let n = a.len();
-    if n < 3 || b.len() != n {
-        return None;
-    }
-    let ma = a.iter().fold(Vector3::zeros(), |s, p| s + p) / n as f64;
-    let mb = b.iter().fold(Vector3::zeros(), |s, p| s + p) / n as f64;
-    let mut h = Matrix3::zeros();
-    for (p, q) in a.iter().zip(b) {
-        h += (p - ma) * (q - mb).transpose();
-    }
-    let svd = h.svd(true, true);
-    let u = svd.u?;
-    let vt = svd.v_t?;
-    let v = vt.transpose();
-    let d = (v * u.transpose()).determinant().signum();
-    let r = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
-    let rot = nalgebra::Rotation3::from_matrix_unchecked(r);
-    let t = mb - rot * ma;
-    Some(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot)))
 }
 
 /// EPnP (Lepetit, Moreno-Noguer, Fua 2009) on normalised image points: `camera_from_world`
@@ -645,6 +620,7 @@ pub fn solve_extrinsic<R: Rng + ?Sized>(
 mod tests {
     use super::*;
     use calib_core::camera::Pinhole;
+    use nalgebra::{Translation3, UnitQuaternion};
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, StandardNormal};

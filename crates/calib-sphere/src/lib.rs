@@ -51,10 +51,10 @@ pub use detect::{DetectorConfig, ImageDetection, ImageRejection, Route, detect_s
 pub use error::SphereError;
 pub use extrinsic::{
     CenterPair, ExtrinsicConfig, ExtrinsicSolution, InitMethod, LeaveOneOut, SceneResidual, check_geometry, epnp,
-    kabsch, solve_extrinsic,
+    solve_extrinsic,
 };
 pub use image::{Image, PixelFormat};
 pub use lidar::{
-    LidarConfig, LidarDetection, LidarRejection, Sweep, algebraic_sphere, detect_lidar_sphere, per_ray_medians,
-    refit_center, sphere_from_three_points,
+    LidarConfig, LidarDetection, LidarRejection, Sweep, detect_lidar_sphere, per_ray_medians, refit_center,
+    sphere_from_three_points,
 };

@@ -9,7 +9,7 @@ use std::fmt;
 use calib_core::lm::{self, LeastSquaresProblem, LmConfig};
 use calib_core::robust::RobustLoss;
 use calib_core::stats;
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix4, Vector3, Vector4};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector4};
 use rand::Rng;
 
 use crate::error::SphereError;
@@ -483,29 +483,6 @@ pub fn sphere_from_three_points(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<
     Some(if c1.norm() > c2.norm() { c1 } else { c2 })
 }
 
-/// Algebraic free-radius sphere fit `|p|^2 - 2 c.p + d = 0`: centre and radius.
-pub fn algebraic_sphere(points: &[Vector3<f64>]) -> Option<(Vector3<f64>, f64)> {
-    if points.len() < 4 {
-        return None;
-    }
-    let mean = points.iter().fold(Vector3::zeros(), |a, p| a + p) / points.len() as f64;
-    let mut ata = Matrix4::zeros();
-    let mut atb = Vector4::zeros();
-    for p in points {
-        let q = p - mean;
-        let row = Vector4::new(2.0 * q.x, 2.0 * q.y, 2.0 * q.z, 1.0);
-        ata += row * row.transpose();
-        atb += row * q.norm_squared();
-    }
-    let x = ata.lu().solve(&atb)?;
-    let c = Vector3::new(x[0], x[1], x[2]);
-    let r2 = x[3] + c.norm_squared();
-    if !(r2 > 0.0) {
-        return None;
-    }
-    Some((c + mean, r2.sqrt()))
-}
-
 struct KnownRadius<'a> {
     points: &'a [Vector3<f64>],
     radius: f64,
@@ -786,9 +763,6 @@ mod tests {
         let p = |az: f64, el: f64| c + Vector3::new(-(el.cos() * az.cos()), el.cos() * az.sin(), el.sin()) * r;
         let s = sphere_from_three_points(&p(0.1, 0.2), &p(-0.5, 0.1), &p(0.3, -0.6), r).unwrap();
         assert!((s - c).norm() < 1e-12, "{s}");
-        let pts: Vec<_> = (0..20).map(|i| p(i as f64 * 0.2 - 2.0, (i as f64 * 0.7).sin() * 0.8)).collect();
-        let (ca, ra) = algebraic_sphere(&pts).unwrap();
-        assert!((ca - c).norm() < 1e-9 && (ra - r).abs() < 1e-9);
     }
 
     #[test]

@@ -8,88 +8,22 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test / bench code: panics are failures
 use std::path::Path;
 
-use calib_core::camera::Pinhole;
-use calib_sphere::{
-    Calibrator, Config, DetectorConfig, ExtrinsicConfig, Image, LidarConfig, Observation, PixelFormat, Report, Sweep,
-};
+use calib_sphere::{Calibrator, Image, Observation, PixelFormat, Report};
 use nalgebra::Vector3;
 
-/// `../shared/data` beside the repository (CI lays shared/ there).
+#[path = "common/spherecalib.rs"]
+mod spherecalib;
+use spherecalib::{camera, config, lidar_config};
+
+/// `../shared/data/spherecalib/examples/example3` beside the repository (CI lays shared/ there).
 fn data_dir() -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/spherecalib/examples/example3")
+    spherecalib::example3(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"))
 }
 
 fn load_png(path: &Path) -> Image {
     let img = image::open(path).unwrap().to_rgb8();
     let (w, h) = img.dimensions();
     Image::new(w as usize, h as usize, PixelFormat::Rgb8, img.into_raw()).unwrap()
-}
-
-fn load_xyz(path: &Path) -> Sweep {
-    let text = std::fs::read_to_string(path).unwrap();
-    let points = text
-        .lines()
-        .filter_map(|l| {
-            let v: Vec<f64> = l.split_whitespace().filter_map(|t| t.parse().ok()).collect();
-            (v.len() >= 3).then(|| Vector3::new(v[0], v[1], v[2]))
-        })
-        .collect();
-    Sweep { points, ray_ids: None }
-}
-
-/// Scenes whose `C1_S<k>.png` and `C2_S<k>.png` are swapped upstream: in those four the
-/// "C1" file shows the background (door, wall corner, plant) exactly where the other four
-/// "C2" files show it, and vice versa, while the LiDAR background is identical in all eight
-/// scans (the rig did not move). With the files as named, EPnP + LM on the eight centre pairs
-/// leaves 18 px (C1) / 21 px (C2) RMS with residuals of opposite sign in the two cameras;
-/// with the four swapped back both cameras fit to ~5 px, with the same residual pattern (the
-/// LiDAR centre errors, common to both). Camera "C1" is the one of C1_S1 (the upstream
-/// result figure overlays C1_S1 with C1's calibration).
-pub const SWAPPED_SCENES: [usize; 4] = [2, 3, 4, 6];
-
-/// The image of camera `cam` (1 or 2) in scene `s`, with the swap undone.
-fn image_file(cam: usize, s: usize) -> String {
-    let file_cam = if SWAPPED_SCENES.contains(&s) { 3 - cam } else { cam };
-    format!("data2D/C{file_cam}_S{s}.png")
-}
-
-/// Intrinsics typed from input3C1.mat / input3C2.mat (fu, fv, u0, v0; MATLAB 1-based, so the
-/// 0-based principal point is u0 - 1, v0 - 1). No distortion is given.
-fn camera(cam: usize) -> Pinhole {
-    if cam == 1 {
-        Pinhole::new(4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836).unwrap()
-    } else {
-        Pinhole::new(4548.395994170, 4544.407819680, 703.2156663100, 609.2315252000).unwrap()
-    }
-}
-
-fn config() -> Config {
-    Config {
-        radius_m: 0.3,
-        // The camera sees the ball 5-7 m away (apparent radius 200-265 px at f = 4531 px) while
-        // the LiDAR ranges are 1.8-3.2 m: the cameras stand ~4.4 m behind the LiDAR.
-        detector: DetectorConfig {
-            min_depth_m: 4.0,
-            max_depth_m: 9.0,
-            max_rms_px: 1.5,
-            inlier_px: 2.0,
-            max_seeds: 4,
-            ..DetectorConfig::default()
-        },
-        max_lever_arm_m: 5.0,
-        lidar: LidarConfig {
-            // This LiDAR looks along +y: no x half-space cut.
-            roi_min_x_m: None,
-            roi_max_range_m: 15.0,
-            inlier_m: 0.03,
-            ..LidarConfig::default()
-        },
-        extrinsic: ExtrinsicConfig::default(),
-        min_scenes_ready: 6,
-        min_quadrants_ready: 1,
-        min_depth_span_m: 0.0,
-        ..Config::default()
-    }
 }
 
 /// Per accepted scene: stamp, camera-frame centre from the image (depth from the apparent
@@ -101,8 +35,8 @@ fn calibrate(cam: usize) -> (Report, usize, Centres) {
     assert!(dir.exists(), "real data missing at {}", dir.display());
     let mut cal = Calibrator::new(config(), camera(cam)).unwrap();
     for s in 1..=8 {
-        let img = load_png(&dir.join(image_file(cam, s)));
-        let sweep = load_xyz(&dir.join(format!("data3D/L1_S{s}.xyz")));
+        let img = load_png(&spherecalib::image_path(&dir, cam, s));
+        let sweep = spherecalib::sweep(&dir, s);
         let r = cal.push(Observation::Scene { stamp_s: s as f64, image: img, sweeps: vec![sweep] });
         eprintln!("C{cam} scene {s}: {r:?}");
         if let (Ok(_), Some(sc)) = (&r, cal.scenes().last()) {
@@ -143,13 +77,7 @@ fn calibrate(cam: usize) -> (Report, usize, Centres) {
 
 /// RMS of `b - (T a)` after the best rigid fit of `a` onto `b`.
 fn rigid_rms(a: &[Vector3<f64>], b: &[Vector3<f64>]) -> f64 {
-    let t = calib_sphere::kabsch(a, b).unwrap();
-    (a.iter()
-        .zip(b)
-        .map(|(p, q)| (t * nalgebra::Point3::from(*p) - nalgebra::Point3::from(*q)).norm_squared())
-        .sum::<f64>()
-        / a.len() as f64)
-        .sqrt()
+    calib_core::geometry::kabsch_rms(a, b).unwrap()
 }
 
 /// 1-D grid search of the scale `s` in [0.85, 1.25] minimising `rigid_rms(map(a, s), b)`.
@@ -259,7 +187,7 @@ fn spherecalib_example3_both_cameras() {
         c1.iter().filter_map(|(st, a, _)| c2.iter().find(|(s2, ..)| s2 == st).map(|(_, b, _)| (*a, *b))).collect();
     let a: Vec<Vector3<f64>> = pairs.iter().map(|p| p.0).collect();
     let b: Vec<Vector3<f64>> = pairs.iter().map(|p| p.1).collect();
-    let stereo = calib_sphere::kabsch(&a, &b).unwrap();
+    let stereo = calib_core::geometry::kabsch(&a, &b).unwrap();
     let sb = stereo.translation.vector.norm();
     eprintln!(
         "(b) C2 from C1 from the image centres alone ({} scenes): t = {:.3?} m (baseline {sb:.3} m), rotation {:.2} deg, RMS {:.3} m",
@@ -280,17 +208,11 @@ fn spherecalib_example3_lidar_only() {
     use rand::SeedableRng;
     let dir = data_dir();
     assert!(dir.exists(), "real data missing at {}", dir.display());
-    let cfg = LidarConfig {
-        radius_m: 0.3,
-        roi_min_x_m: None,
-        roi_max_range_m: 15.0,
-        inlier_m: 0.03,
-        ..LidarConfig::default()
-    };
+    let cfg = lidar_config();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut found = 0;
     for s in 1..=8 {
-        let sweep = load_xyz(&dir.join(format!("data3D/L1_S{s}.xyz")));
+        let sweep = spherecalib::sweep(&dir, s);
         let r = calib_sphere::detect_lidar_sphere(&[sweep], &cfg, &mut rng);
         if let Ok(d) = &r {
             // The ball is "about 0.3 m"; the free-radius fit has ~9 mm RMS residuals.

@@ -20,49 +20,21 @@ use calib_msgs::sensor_msgs::{Imu, MagneticField};
 use common::{msg_correction, result_json, run_bag};
 use nalgebra::{DMatrix, Matrix3, SymmetricEigen, Vector3};
 
-const G0: f64 = 9.80665;
+#[path = "../../../crates/calib-imu/tests/common/set2.rs"]
+mod set2;
+use set2::{G0, ROTATIONS, STATIC, Series};
 
 fn shared() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data")
 }
 
 fn set2() -> PathBuf {
-    shared().join("sensor_fusion_mpu6050_hmc5883l/data/set-2")
-}
-
-/// Rotation recordings the calibration is judged on (the list).
-const ROTATIONS: [&str; 6] = [
-    "full-sphere",
-    "rotate-ccw-around-x-pointing-forward",
-    "rotate-ccw-around-x-pointing-up",
-    "rotate-ccw-around-y-pointing-left",
-    "rotate-ccw-around-z-pointing-up",
-    "roll-and-tilt-at-45-90",
-];
-/// Static recordings: judged on the accelerometer only (other magnetic conditions).
-const STATIC: [&str; 3] = [
-    "unmoved-with-x-pointing-forward",
-    "unmoved-with-z-pointing-front-and-x-up",
-    "unmoved-with-z-pointing-front-and-y-down",
-];
-
-type Series = Vec<(f64, Vector3<f64>)>;
-
-fn read_csv(path: &Path, scale: f64) -> Series {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("real data missing: {}: {e}", path.display()));
-    text.lines()
-        .skip(1)
-        .filter_map(|l| {
-            let v: Vec<f64> = l.split(',').filter_map(|s| s.trim().parse().ok()).collect();
-            (v.len() == 4).then(|| (v[0], Vector3::new(v[1], v[2], v[3]) * scale))
-        })
-        .collect()
+    set2::set2(&shared())
 }
 
 /// (accelerometer m/s^2 specific force, magnetometer T) of a recording.
 fn recording(name: &str) -> (Series, Series) {
-    let d = set2().join(name);
-    (read_csv(&d.join("mpu6050_accelerometer.csv"), -G0), read_csv(&d.join("hmc5883l_compass.csv"), 1e-4))
+    set2::recording(&set2(), name)
 }
 
 fn write_bag(path: &Path, recs: &[(Series, Series)]) {

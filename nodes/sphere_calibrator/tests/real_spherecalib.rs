@@ -16,14 +16,16 @@ use calib_msgs::sensor_msgs::{CameraInfo, CompressedImage, PointCloud2, PointFie
 use calib_msgs::std_msgs::Header;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
-const SWAPPED_SCENES: [usize; 4] = [2, 3, 4, 6];
+#[path = "../../../crates/calib-sphere/tests/common/spherecalib.rs"]
+mod spherecalib;
+use spherecalib::intrinsics;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
 fn data() -> PathBuf {
-    repo().join("../shared/data/spherecalib")
+    repo().join("../shared/data")
 }
 
 fn run(bag: &Path, out: &Path, cam: &str) -> Output {
@@ -38,21 +40,12 @@ fn run(bag: &Path, out: &Path, cam: &str) -> Output {
     c.output().unwrap()
 }
 
-/// Intrinsics from input3C<k>.mat (fu, fv, u0 - 1, v0 - 1).
-fn intrinsics(cam: usize) -> [f64; 4] {
-    if cam == 1 {
-        [4531.309970455, 4528.795889127, 657.8552390521, 618.0051258836]
-    } else {
-        [4548.395994170, 4544.407819680, 703.2156663100, 609.2315252000]
-    }
-}
-
 fn stamp(ns: u64) -> Time {
     Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
 }
 
 fn write_bag(cam: usize, path: &Path) {
-    let ex = data().join("examples/example3");
+    let ex = spherecalib::example3(&data());
     assert!(ex.exists(), "real data missing at {}", ex.display());
     let frame = format!("c{cam}");
     let mut w = BagWriter::create(path, WriteOptions::default()).unwrap();
@@ -62,18 +55,9 @@ fn write_bag(cam: usize, path: &Path) {
     let [fx, fy, cx, cy] = intrinsics(cam);
     for s in 1..=8usize {
         let t = 1_700_000_000_000_000_000u64 + s as u64 * 1_000_000_000;
-        let text = std::fs::read_to_string(ex.join(format!("data3D/L1_S{s}.xyz"))).unwrap();
-        let mut bytes = Vec::new();
-        let mut n = 0u32;
-        for l in text.lines() {
-            let v: Vec<f32> = l.split_whitespace().filter_map(|t| t.parse().ok()).collect();
-            if v.len() >= 3 {
-                for x in &v[..3] {
-                    bytes.extend_from_slice(&x.to_le_bytes());
-                }
-                n += 1;
-            }
-        }
+        let points = spherecalib::read_xyz(&spherecalib::scan_path(&ex, s));
+        let n = points.len() as u32;
+        let bytes: Vec<u8> = points.iter().flat_map(|p| p.iter().flat_map(|&x| (x as f32).to_le_bytes())).collect();
         let f = |name: &str, offset| PointField { name: name.into(), offset, datatype: PointField::FLOAT32, count: 1 };
         let cloud = PointCloud2 {
             header: Header { stamp: stamp(t), frame_id: "lidar".into() },
@@ -87,8 +71,7 @@ fn write_bag(cam: usize, path: &Path) {
             is_dense: true,
         };
         w.write("/lidar/points", t, &cloud).unwrap();
-        let file_cam = if SWAPPED_SCENES.contains(&s) { 3 - cam } else { cam };
-        let png = std::fs::read(ex.join(format!("data2D/C{file_cam}_S{s}.png"))).unwrap();
+        let png = std::fs::read(spherecalib::image_path(&ex, cam, s)).unwrap();
         let img = CompressedImage {
             header: Header { stamp: stamp(t), frame_id: frame.clone() },
             format: "png".into(),
@@ -174,7 +157,7 @@ fn real_spherecalib_c1_corrected() {
 /// (none is lost to the camera_info order), and the foreign images are not passed off as a good fit.
 #[test]
 fn real_spherecalib_shipped_c1_is_flagged() {
-    let bag = data().join("mcap_example3_C1");
+    let bag = data().join("spherecalib/mcap_example3_C1");
     assert!(bag.exists(), "real data missing at {}", bag.display());
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
