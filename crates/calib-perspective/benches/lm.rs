@@ -1,8 +1,12 @@
 //! LM cost: one iteration and a full solve for N = 1, 16, 64 views of 160x120 fields
 //! (640x480 image), pinhole and division models.
 //!
-//! `cargo bench -p calib-perspective --bench lm -- --warm-up-time 1 --measurement-time 3`
-use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
+//! `cargo bench --profile test -p calib-perspective --bench lm -- --warm-up-time 1 --measurement-time 3`
+//! (the solver uses as many threads as the affinity mask allows: prefix `taskset -c 0` for
+//! one core). `lm_iteration_*` is `Calibrator::lm_iteration_from`: linearisation, damped
+//! Schur step and the trial's cost; the solver's own loop needs one pass less per iteration
+//! (the trial's linearisation brings its cost), see `examples/timing.rs`.
+use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation};
 use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use rand::SeedableRng;
@@ -15,23 +19,7 @@ fn calibrator(kind: FieldCameraKind, model: FieldModel, n: usize) -> Calibrator 
         FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
     let mut cal = Calibrator::new(Config { model, ..Config::default() }).unwrap_or_else(|e| panic!("{e}"));
     for f in sc.fields(160, 120, &noise, &mut rng) {
-        let o = FieldObservation {
-            stamp_ns: 0,
-            image_width: 640,
-            image_height: 480,
-            fields: PerspectiveFields {
-                width: f.width,
-                height: f.height,
-                up: f.up,
-                latitude: f.latitude,
-                up_confidence: f.up_confidence,
-                latitude_confidence: f.latitude_confidence,
-            },
-            gravity_prior: None,
-            effective_samples: None,
-            intrinsics_sigma_floor: None,
-        };
-        cal.push(&o).unwrap_or_else(|e| panic!("{e}"));
+        cal.push(&FieldObservation::new(640, 480, f)).unwrap_or_else(|e| panic!("{e}"));
     }
     cal
 }

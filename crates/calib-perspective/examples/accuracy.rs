@@ -9,15 +9,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn obs(f: &PerspectiveFields) -> FieldObservation {
-    FieldObservation {
-        stamp_ns: 0,
-        image_width: 640,
-        image_height: 480,
-        fields: f.clone(),
-        gravity_prior: None,
-        effective_samples: None,
-        intrinsics_sigma_floor: None,
-    }
+    FieldObservation::new(640, 480, f.clone())
 }
 
 fn pct(v: &mut [f64], q: f64) -> f64 {

@@ -4,7 +4,7 @@
 //! `cargo run --release -p calib-perspective --example mc_covariance -- [draws] [outlier_fraction] [model]`
 #![allow(clippy::unwrap_used, clippy::expect_used)] // study binary on generated data: abort loudly
 use calib_core::camera::{Camera, Division, Pinhole, up_from_roll_pitch};
-use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
+use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation};
 use calib_synth::perspective::{FieldGrid, FieldNoise, perspective_fields};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -36,23 +36,7 @@ fn main() {
                 &noise,
                 &mut rng,
             );
-            cal.push(&FieldObservation {
-                stamp_ns: 0,
-                image_width: 640,
-                image_height: 480,
-                fields: PerspectiveFields {
-                    width: fl.width,
-                    height: fl.height,
-                    up: fl.up,
-                    latitude: fl.latitude,
-                    up_confidence: fl.up_confidence,
-                    latitude_confidence: fl.latitude_confidence,
-                },
-                gravity_prior: None,
-                effective_samples: None,
-                intrinsics_sigma_floor: None,
-            })
-            .unwrap();
+            cal.push(&FieldObservation::new(640, 480, fl)).unwrap();
         }
         let r = cal.solve().unwrap();
         let un = r.uncertainty.unwrap();

@@ -38,6 +38,65 @@ pub struct FieldObservation {
     pub intrinsics_sigma_floor: Option<[f64; 2]>,
 }
 
+impl FieldObservation {
+    /// A view of an `image_width x image_height` image with its `fields`, and the defaults
+    /// for the optional parts: timestamp 0, no gravity prior, every pixel independent
+    /// (`effective_samples: None`), no intrinsics σ floor. Set them with the `with_*`
+    /// methods:
+    ///
+    /// ```
+    /// # use calib_perspective::{FieldObservation, GravityPrior, PerspectiveFields};
+    /// # let fields = PerspectiveFields { width: 0, height: 0, up: vec![], latitude: vec![],
+    /// #     up_confidence: vec![], latitude_confidence: vec![] };
+    /// let g = GravityPrior { gravity_in_camera: nalgebra::Vector3::new(0.0, 1.0, 0.0), sigma_rad: 0.02 };
+    /// let obs = FieldObservation::new(640, 480, fields).with_stamp(42).with_gravity_prior(g);
+    /// assert_eq!((obs.stamp_ns, obs.effective_samples), (42, None));
+    /// ```
+    ///
+    /// The fields are validated by `Calibrator::push` (sizes, resolution, values), not here.
+    pub fn new(image_width: u32, image_height: u32, fields: PerspectiveFields) -> Self {
+        Self {
+            stamp_ns: 0,
+            image_width,
+            image_height,
+            fields,
+            gravity_prior: None,
+            effective_samples: None,
+            intrinsics_sigma_floor: None,
+        }
+    }
+
+    /// Set the timestamp of the image, nanoseconds.
+    #[must_use]
+    pub fn with_stamp(mut self, stamp_ns: i64) -> Self {
+        self.stamp_ns = stamp_ns;
+        self
+    }
+
+    /// Set a gravity prior (e.g. from an IMU).
+    #[must_use]
+    pub fn with_gravity_prior(mut self, prior: GravityPrior) -> Self {
+        self.gravity_prior = Some(prior);
+        self
+    }
+
+    /// Set the effective number of independent samples of the fields (see
+    /// [`FieldObservation::effective_samples`]).
+    #[must_use]
+    pub fn with_effective_samples(mut self, samples: f64) -> Self {
+        self.effective_samples = Some(samples);
+        self
+    }
+
+    /// Set the floor of the σ of this view's intrinsics evidence `(σ of log f, σ of k)` (see
+    /// [`FieldObservation::intrinsics_sigma_floor`]).
+    #[must_use]
+    pub fn with_intrinsics_sigma_floor(mut self, floor: [f64; 2]) -> Self {
+        self.intrinsics_sigma_floor = Some(floor);
+        self
+    }
+}
+
 /// One field pixel prepared for the solver (compact; offsets in full-resolution pixels
 /// relative to the principal point).
 #[derive(Debug, Clone, Copy)]

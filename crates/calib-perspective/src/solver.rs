@@ -10,6 +10,7 @@ use crate::sphere::{sphere_plus, tangent_basis};
 
 mod grid_kernel;
 mod pinhole_kernel;
+mod vmath;
 
 pub(crate) use grid_kernel::TILE;
 
@@ -506,6 +507,7 @@ impl Settings {
             k: if self.model == FieldModel::Pinhole { 0.0 } else { s.k },
             iu2: 1.0 / (self.sigma_up * self.sigma_up),
             il2: 1.0 / (self.sigma_lat * self.sigma_lat),
+            inv_sl: 1.0 / self.sigma_lat,
             hk,
             hk2: hk * hk,
             cauchy_c,
@@ -747,25 +749,7 @@ mod tests {
         };
         sc.fields(40, 30, &noise, &mut rng)
             .into_iter()
-            .map(|f| {
-                let obs = FieldObservation {
-                    stamp_ns: 0,
-                    image_width: 320,
-                    image_height: 240,
-                    fields: crate::PerspectiveFields {
-                        width: f.width,
-                        height: f.height,
-                        up: f.up,
-                        latitude: f.latitude,
-                        up_confidence: f.up_confidence,
-                        latitude_confidence: f.latitude_confidence,
-                    },
-                    gravity_prior: None,
-                    effective_samples: None,
-                    intrinsics_sigma_floor: None,
-                };
-                prepare(&obs, [159.5, 119.5]).unwrap()
-            })
+            .map(|f| prepare(&FieldObservation::new(320, 240, f), [159.5, 119.5]).unwrap())
             .collect()
     }
 
@@ -839,8 +823,10 @@ mod tests {
         assert_eq!(compared, 4 * 3 * 3 * 2 * 2 * 2);
     }
 
-    /// The shared-grid kernel gives the generic kernel's sums up to reassociation: the sums
-    /// run in another order (lanes, tiles), which changes each by at most ~n·ε·Σ|terms|
+    /// The shared-grid kernel gives the generic kernel's sums up to rounding: the sums run in
+    /// another order (lanes, tiles) and the up term is formed as the rank-one s·sᵀ (exact
+    /// for a unit predicted direction, which is unit to ~ε), which changes each by at most
+    /// ~n·ε·Σ|terms|
     /// (n = 1200 pixels, ε = 1.1e-16). Σ|terms| is bounded by √(h_rr h_cc) for h and by
     /// √(h_rr · 2·cost) for g (Cauchy–Schwarz), so 1e-10 of those bounds leaves a margin of
     /// ~100 over the worst case and catches any formula error.

@@ -9,11 +9,17 @@
 //! every view then does only the gravity-dependent part: a few dot products, the
 //! normalisation of `v`, the robust weights and the sums.
 //!
+//! The up residual's Gauss–Newton term is rank one (spec §4.1): with `t = (−û_y, û_x)`,
+//! `∂û = t tᵀ ∂v/|v|`, so its Jacobian is `t ⊗ s` with the single row `s = tᵀ(∂v/∂θ)/|v|`
+//! and `JᵀJ = s sᵀ`, `Jᵀr = s·(tᵀr)`: one row per pixel instead of two. The pinhole's lift
+//! has constant entries (`M = [I | −m]`) that its pass does not load.
+//!
 //! The per-view pass is branch-free over plain `f64` tile arrays (the compiler vectorises
 //! it); the sums use explicit lanes so they vectorise too. The order of the additions
 //! differs from the scalar kernel (reassociation: relative differences ~1e-15 of the sum of
 //! the absolute terms).
 use super::FieldModel;
+use super::vmath::ln_1p;
 use crate::fields::Dense;
 use crate::model::UpFrame;
 
@@ -33,6 +39,8 @@ pub(crate) struct GridPass {
     pub k: f64,
     pub iu2: f64,
     pub il2: f64,
+    /// `√il2`, 1/σ of the latitude.
+    pub inv_sl: f64,
     /// Huber threshold (∞ for the trivial loss) and its square.
     pub hk: f64,
     pub hk2: f64,
@@ -67,23 +75,17 @@ struct LiftTile {
 struct ViewTile {
     cost: [f64; TILE],
     used: [f64; TILE],
-    // Jacobian rows (δ1, δ2, ℓ, k) of up-x, up-y, latitude and the weighted copies.
-    j: [[[f64; TILE]; 4]; 3],
-    wj: [[[f64; TILE]; 4]; 3],
-    r: [[f64; TILE]; 3],
+    // Jacobian rows (δ1, δ2, ℓ, k) of the up residual across the predicted direction (the
+    // up term is rank one, spec §4.1) and of the latitude, and the weighted copies.
+    j: [[[f64; TILE]; 4]; 2],
+    wj: [[[f64; TILE]; 4]; 2],
+    // The matching residuals: across-direction up component and latitude.
+    r: [[f64; TILE]; 2],
     // Squared scaled residuals and switches for the Cauchy cost.
     qu: [f64; TILE],
     ql: [f64; TILE],
     cu: [f64; TILE],
     cl: [f64; TILE],
-    // Inputs of the Jacobian loop: normalised up, 1/|v|, weights, switches (1 or 0).
-    ox: [f64; TILE],
-    oy: [f64; TILE],
-    invv: [f64; TILE],
-    au: [f64; TILE],
-    al: [f64; TILE],
-    mu: [f64; TILE],
-    ml: [f64; TILE],
 }
 
 /// Lift coefficients at one normalised offset; `None` outside the model's domain.
@@ -125,7 +127,7 @@ fn lift_brown(mx: f64, my: f64, dm: [[f64; 2]; 2], dd: [[[f64; 2]; 2]; 2], d: [[
     out
 }
 
-#[inline]
+#[inline(always)]
 fn lift(model: FieldModel, x: f64, y: f64, k: f64) -> Option<Lift> {
     match model {
         FieldModel::Pinhole => {
@@ -229,6 +231,21 @@ fn lift(model: FieldModel, x: f64, y: f64, k: f64) -> Option<Lift> {
     }
 }
 
+/// Every coefficient the kernel reads is finite (`0·x` is NaN exactly for infinite or NaN
+/// `x`, so the sum is 0 or NaN).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // derivative index as in the formulas
+fn lift_finite<const N: usize>(l: &Lift) -> bool {
+    let mut z = 0.0;
+    for c in 0..3 {
+        z += l.b[c] * 0.0 + l.m[0][c] * 0.0 + l.m[1][c] * 0.0;
+        for t in 0..N - 2 {
+            z += l.db[t][c] * 0.0 + l.dm[t][0][c] * 0.0 + l.dm[t][1][c] * 0.0;
+        }
+    }
+    z == 0.0
+}
+
 impl LiftTile {
     fn boxed() -> Box<Self> {
         let z = [0.0; TILE];
@@ -237,13 +254,17 @@ impl LiftTile {
 
     /// Fill from the grid offsets `dx`, `dy` (full-resolution pixels, `TILE` of them).
     #[allow(clippy::needless_range_loop)] // tile arrays are indexed per pixel
-    fn fill<const N: usize>(&mut self, pass: &GridPass, dx: &[f32; TILE], dy: &[f32; TILE]) {
+    fn fill<const N: usize, const M: u8>(&mut self, pass: &GridPass, dx: &[f32; TILE], dy: &[f32; TILE]) {
         for i in 0..TILE {
             let (x, y) = (dx[i] as f64 * pass.inv_f, dy[i] as f64 * pass.inv_f);
-            let (ok, l) = match lift(pass.model, x, y, pass.k) {
-                Some(l) => (l.b[2].is_finite() && l.m[0][2].is_finite() && l.m[1][2].is_finite(), l),
-                None => (false, Lift::default()),
+            // Outside the domain (or not finite) the lift is all zeros, so that the per-view
+            // rows stay finite and zero weights drop the pixel exactly.
+            let l = match lift(super::model_of::<M>(), x, y, pass.k) {
+                Some(l) if lift_finite::<N>(&l) => Some(l),
+                _ => None,
             };
+            let ok = l.is_some();
+            let l = l.unwrap_or_default();
             self.valid[i] = f64::from(u8::from(ok));
             for r in 0..2 {
                 for c in 0..3 {
@@ -271,24 +292,7 @@ fn sel(c: bool, a: f64, b: f64) -> f64 {
 impl ViewTile {
     fn boxed() -> Box<Self> {
         let z = [0.0; TILE];
-        Box::new(Self {
-            cost: z,
-            used: z,
-            j: [[z; 4]; 3],
-            wj: [[z; 4]; 3],
-            r: [z; 3],
-            qu: z,
-            ql: z,
-            cu: z,
-            cl: z,
-            ox: z,
-            oy: z,
-            invv: z,
-            au: z,
-            al: z,
-            mu: z,
-            ml: z,
-        })
+        Box::new(Self { cost: z, used: z, j: [[z; 4]; 2], wj: [[z; 4]; 2], r: [z; 2], qu: z, ql: z, cu: z, cl: z })
     }
 }
 
@@ -316,7 +320,12 @@ impl GridPass {
         for t in 0..tiles {
             let range = t * TILE..(t + 1) * TILE;
             let (Some(dx), Some(dy)) = (tile(&grid.dx, &range), tile(&grid.dy, &range)) else { break };
-            lt.fill::<N>(self, dx, dy);
+            match self.model {
+                FieldModel::Pinhole => lt.fill::<N, 0>(self, dx, dy),
+                FieldModel::SimpleRadial => lt.fill::<N, 1>(self, dx, dy),
+                FieldModel::Division => lt.fill::<N, 2>(self, dx, dy),
+                FieldModel::Ucm => lt.fill::<N, 3>(self, dx, dy),
+            }
             for ((d, fr), s) in views.iter().zip(sums.iter_mut()) {
                 let (Some(ux), Some(uy), Some(sl), Some(cu), Some(cl)) = (
                     tile(&d.ux, &range),
@@ -328,146 +337,188 @@ impl GridPass {
                     continue;
                 };
                 let obs = ObsTile { ux, uy, sl, cu, cl };
-                self.eval::<N, JAC, CAUCHY>(&lt, &obs, fr, &mut vt);
+                let pin = N == 3 && self.model == FieldModel::Pinhole;
+                if pin {
+                    self.eval::<N, true, JAC, CAUCHY>(&lt, &obs, fr, &mut vt);
+                } else {
+                    self.eval::<N, false, JAC, CAUCHY>(&lt, &obs, fr, &mut vt);
+                }
                 reduce::<N, JAC>(&vt, s);
             }
         }
         sums
     }
 
-    /// Branch-free evaluation of one view on one tile.
+    /// Branch-free evaluation of pixel `i` of a tile for one view. `PIN`: the pinhole
+    /// model, whose lift has constant entries (`M = [I | −m]`, `∂M/∂ℓ = [0 | m]`) that are
+    /// not loaded.
+    #[inline(always)]
+    fn pixel<const N: usize, const PIN: bool, const JAC: bool, const CAUCHY: bool>(
+        &self,
+        lt: &LiftTile,
+        o: &ObsTile<'_>,
+        fr: &UpFrame,
+        i: usize,
+    ) -> PixelOut {
+        let i = i % TILE;
+        let (ux, uy, uz) = (fr.u.x, fr.u.y, fr.u.z);
+        let (iu2, il2, hk, hk2) = (self.iu2, self.il2, self.hk, self.hk2);
+        let (use_up, use_lat) = (self.use_up, self.use_lat);
+        let cc2 = self.cauchy_c * self.cauchy_c;
+        let mut out = PixelOut::default();
+        // v = M u (pinhole: M = [I | −m], so v = u_xy + m₂ u_z with m₂ = −m).
+        let (m02, m12) = (lt.m[0][2][i], lt.m[1][2][i]);
+        let (v0, v1) = if PIN {
+            (ux + m02 * uz, uy + m12 * uz)
+        } else {
+            (lt.m[0][0][i] * ux + lt.m[0][1][i] * uy + m02 * uz, lt.m[1][0][i] * ux + lt.m[1][1][i] * uy + m12 * uz)
+        };
+        let b = [lt.b[0][i], lt.b[1][i], lt.b[2][i]];
+        let sin_lat = b[0] * ux + b[1] * uy + b[2] * uz;
+        let nv = (v0 * v0 + v1 * v1).sqrt();
+        let ok = lt.valid[i] > 0.0 && nv > MIN_UP_NORM;
+        let nv_s = sel(nv > MIN_UP_NORM, nv, 1.0);
+        let cu = o.cu[i] as f64;
+        let cl = o.cl[i] as f64;
+        let (oux, ouy) = (o.ux[i] as f64, o.uy[i] as f64);
+        let up_on = use_up && cu > 0.0;
+        let lat_on = use_lat && cl > 0.0;
+        let r = o.sl[i] as f64 - sin_lat;
+        let ql = r * r * il2;
+        let (ox, oy, invv, rho_u, psi_u, rho_l, psi_l);
+        if CAUCHY {
+            // ρ needs a logarithm: computed in a separate loop by the caller.
+            invv = 1.0 / nv_s;
+            (ox, oy) = (v0 * invv, v1 * invv);
+            let (rx, ry) = (oux - ox, ouy - oy);
+            let q = (rx * rx + ry * ry) * iu2;
+            (rho_u, psi_u) = (q, sel(q.is_finite(), 1.0 / (1.0 + q / cc2), 0.0));
+            (rho_l, psi_l) = (ql, sel(ql.is_finite(), 1.0 / (1.0 + ql / cc2), 0.0));
+        } else {
+            // One division for the three reciprocals 1/|v|, 1/√q_up, 1/√q_lat (the
+            // Huber weights need the roots only beyond the threshold).
+            let al = r.abs() * self.inv_sl;
+            let il = ql <= hk2;
+            let al_s = sel(il, 1.0, al);
+            // The up residual needs 1/|v| first: |v|·√q_lat in one division, √q_up after.
+            let d1 = 1.0 / (nv_s * al_s);
+            invv = al_s * d1;
+            (ox, oy) = (v0 * invv, v1 * invv);
+            let (rx, ry) = (oux - ox, ouy - oy);
+            let q = (rx * rx + ry * ry) * iu2;
+            let au = q.sqrt();
+            let iu = q <= hk2;
+            rho_u = sel(iu, q, 2.0 * hk * (au - 0.5 * hk));
+            psi_u = sel(iu, 1.0, sel(au.is_finite(), hk / au, 0.0));
+            rho_l = sel(il, ql, 2.0 * hk * (al - 0.5 * hk));
+            psi_l = sel(il, 1.0, sel(al.is_finite(), hk * (nv_s * d1), 0.0));
+        }
+        let out_u = sel(use_up, cu * self.out_up, 0.0);
+        let out_l = sel(use_lat, cl * self.out_lat, 0.0);
+        let uon = ok && up_on;
+        let lon = ok && lat_on;
+        out.used = sel(ok && (cu > 0.0 || cl > 0.0), 1.0, 0.0);
+        let inl_cost = if CAUCHY { 0.0 } else { sel(up_on, cu * rho_u, 0.0) + sel(lat_on, cl * rho_l, 0.0) };
+        out.cost = sel(ok, inl_cost, out_u + out_l);
+        if CAUCHY {
+            out.qu = sel(uon, rho_u, 0.0);
+            out.ql = sel(lon, rho_l, 0.0);
+            out.cu = sel(uon, cu, 0.0);
+            out.cl = sel(lon, cl, 0.0);
+        }
+        if JAC {
+            // ∂û = t tᵀ ∂v / |v| with t = (−û_y, û_x): the up Jacobian is t ⊗ s with
+            // s = tᵀ(∂v/∂θ)/|v|, so JᵀJ = s sᵀ and Jᵀr = s (tᵀr), tᵀr = û × U.
+            let [b0, b1] = fr.bc;
+            let (t0, t1) = (-oy * invv, ox * invv);
+            out.e = ox * ouy - oy * oux;
+            out.r = r;
+            let w = if PIN {
+                [t0, t1, t0 * m02 + t1 * m12]
+            } else {
+                [t0 * lt.m[0][0][i] + t1 * lt.m[1][0][i], t0 * lt.m[0][1][i] + t1 * lt.m[1][1][i], t0 * m02 + t1 * m12]
+            };
+            for (c, bc) in [b0, b1].iter().enumerate() {
+                out.s[c] = w[0] * bc[0] + w[1] * bc[1] + w[2] * bc[2];
+                out.jl[c] = b[0] * bc[0] + b[1] * bc[1] + b[2] * bc[2];
+            }
+            for t in 0..N - 2 {
+                let d = &lt.dm[t];
+                out.s[2 + t] = if PIN {
+                    (t0 * d[0][2][i] + t1 * d[1][2][i]) * uz
+                } else {
+                    t0 * (d[0][0][i] * ux + d[0][1][i] * uy + d[0][2][i] * uz)
+                        + t1 * (d[1][0][i] * ux + d[1][1][i] * uy + d[1][2][i] * uz)
+                };
+                let db = &lt.db[t];
+                out.jl[2 + t] = db[0][i] * ux + db[1][i] * uy + db[2][i] * uz;
+            }
+            // Invalid pixels have a zero lift (finite rows): zero weights drop them.
+            out.au = sel(uon, cu * psi_u * iu2, 0.0);
+            out.al = sel(lon, cl * psi_l * il2, 0.0);
+        }
+        out
+    }
+
+    /// One view on one tile: per-pixel values into `vt` (then [`reduce`]).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // tile arrays are indexed per pixel
-    fn eval<const N: usize, const JAC: bool, const CAUCHY: bool>(
+    fn eval<const N: usize, const PIN: bool, const JAC: bool, const CAUCHY: bool>(
         &self,
         lt: &LiftTile,
         o: &ObsTile<'_>,
         fr: &UpFrame,
         vt: &mut ViewTile,
     ) {
-        let (ux, uy, uz) = (fr.u.x, fr.u.y, fr.u.z);
-        let [b0, b1] = fr.bc;
-        let (iu2, il2, hk, hk2) = (self.iu2, self.il2, self.hk, self.hk2);
-        let (use_up, use_lat) = (self.use_up, self.use_lat);
-        let cc2 = self.cauchy_c * self.cauchy_c;
         for i in 0..TILE {
-            let m = [[lt.m[0][0][i], lt.m[0][1][i], lt.m[0][2][i]], [lt.m[1][0][i], lt.m[1][1][i], lt.m[1][2][i]]];
-            let v0 = m[0][0] * ux + m[0][1] * uy + m[0][2] * uz;
-            let v1 = m[1][0] * ux + m[1][1] * uy + m[1][2] * uz;
-            let b = [lt.b[0][i], lt.b[1][i], lt.b[2][i]];
-            let sin_lat = b[0] * ux + b[1] * uy + b[2] * uz;
-            let nv = (v0 * v0 + v1 * v1).sqrt();
-            let ok = lt.valid[i] > 0.0 && nv > MIN_UP_NORM;
-            let nv_s = sel(nv > MIN_UP_NORM, nv, 1.0);
-            let cu = o.cu[i] as f64;
-            let cl = o.cl[i] as f64;
-            let up_on = use_up && cu > 0.0;
-            let lat_on = use_lat && cl > 0.0;
-            let r = o.sl[i] as f64 - sin_lat;
-            let ql = r * r * il2;
-            let (ox, oy, invv, rx, ry, rho_u, psi_u, rho_l, psi_l);
+            let p = self.pixel::<N, PIN, JAC, CAUCHY>(lt, o, fr, i);
+            vt.used[i] = p.used;
+            vt.cost[i] = p.cost;
             if CAUCHY {
-                // ρ needs a logarithm (not vectorised): computed after this loop.
-                invv = 1.0 / nv_s;
-                (ox, oy) = (v0 * invv, v1 * invv);
-                rx = o.ux[i] as f64 - ox;
-                ry = o.uy[i] as f64 - oy;
-                let q = (rx * rx + ry * ry) * iu2;
-                (rho_u, psi_u) = (q, sel(q.is_finite(), 1.0 / (1.0 + q / cc2), 0.0));
-                (rho_l, psi_l) = (ql, sel(ql.is_finite(), 1.0 / (1.0 + ql / cc2), 0.0));
-            } else {
-                // One division for the three reciprocals 1/|v|, 1/√q_up, 1/√q_lat (the
-                // Huber weights need the roots only beyond the threshold).
-                let al = ql.sqrt();
-                let il = ql <= hk2;
-                let al_s = sel(il, 1.0, al);
-                // The up residual needs 1/|v| first: |v|·√q_lat in one division, √q_up after.
-                let d1 = 1.0 / (nv_s * al_s);
-                invv = al_s * d1;
-                (ox, oy) = (v0 * invv, v1 * invv);
-                rx = o.ux[i] as f64 - ox;
-                ry = o.uy[i] as f64 - oy;
-                let q = (rx * rx + ry * ry) * iu2;
-                let au = q.sqrt();
-                let iu = q <= hk2;
-                rho_u = sel(iu, q, 2.0 * hk * (au - 0.5 * hk));
-                psi_u = sel(iu, 1.0, sel(au.is_finite(), hk / au, 0.0));
-                rho_l = sel(il, ql, 2.0 * hk * (al - 0.5 * hk));
-                psi_l = sel(il, 1.0, sel(al.is_finite(), hk * (nv_s * d1), 0.0));
-            }
-            let out_u = sel(use_up, cu * self.out_up, 0.0);
-            let out_l = sel(use_lat, cl * self.out_lat, 0.0);
-            let uon = ok && up_on;
-            let lon = ok && lat_on;
-            vt.used[i] = sel(ok && (cu > 0.0 || cl > 0.0), 1.0, 0.0);
-            let inl_cost = if CAUCHY { 0.0 } else { sel(up_on, cu * rho_u, 0.0) + sel(lat_on, cl * rho_l, 0.0) };
-            vt.cost[i] = sel(ok, inl_cost, out_u + out_l);
-            if CAUCHY {
-                vt.qu[i] = sel(uon, rho_u, 0.0);
-                vt.ql[i] = sel(lon, rho_l, 0.0);
-                vt.cu[i] = sel(uon, cu, 0.0);
-                vt.cl[i] = sel(lon, cl, 0.0);
+                vt.qu[i] = p.qu;
+                vt.ql[i] = p.ql;
+                vt.cu[i] = p.cu;
+                vt.cl[i] = p.cl;
             }
             if JAC {
-                vt.au[i] = sel(uon, cu * psi_u * iu2, 0.0);
-                vt.al[i] = sel(lon, cl * psi_l * il2, 0.0);
-                vt.r[0][i] = sel(uon, rx, 0.0);
-                vt.r[1][i] = sel(uon, ry, 0.0);
-                vt.r[2][i] = sel(lon, r, 0.0);
-                vt.ox[i] = ox;
-                vt.oy[i] = oy;
-                vt.invv[i] = invv;
-                vt.mu[i] = sel(uon, 1.0, 0.0);
-                vt.ml[i] = sel(lon, 1.0, 0.0);
-            }
-        }
-        if JAC {
-            // Second loop (fewer live values than one fused loop): Jacobians and weights.
-            for i in 0..TILE {
-                let m = [[lt.m[0][0][i], lt.m[0][1][i], lt.m[0][2][i]], [lt.m[1][0][i], lt.m[1][1][i], lt.m[1][2][i]]];
-                let b = [lt.b[0][i], lt.b[1][i], lt.b[2][i]];
-                let mut dv = [[0.0f64; 4]; 2];
-                let mut jl = [0.0f64; 4];
-                for (c, bc) in [b0, b1].iter().enumerate() {
-                    for row in 0..2 {
-                        dv[row][c] = m[row][0] * bc[0] + m[row][1] * bc[1] + m[row][2] * bc[2];
-                    }
-                    jl[c] = b[0] * bc[0] + b[1] * bc[1] + b[2] * bc[2];
-                }
-                for t in 0..N - 2 {
-                    for row in 0..2 {
-                        let d = &lt.dm[t][row];
-                        dv[row][2 + t] = d[0][i] * ux + d[1][i] * uy + d[2][i] * uz;
-                    }
-                    let db = &lt.db[t];
-                    jl[2 + t] = db[0][i] * ux + db[1][i] * uy + db[2][i] * uz;
-                }
-                let (ox, oy, invv) = (vt.ox[i], vt.oy[i], vt.invv[i]);
-                let (uon, lon) = (vt.mu[i] != 0.0, vt.ml[i] != 0.0);
-                let (au, al) = (vt.au[i], vt.al[i]);
-                let n00 = (1.0 - ox * ox) * invv;
-                let n01 = -ox * oy * invv;
-                let n11 = (1.0 - oy * oy) * invv;
+                vt.r[0][i] = p.e;
+                vt.r[1][i] = p.r;
                 for c in 0..N {
-                    let j0 = sel(uon, n00 * dv[0][c] + n01 * dv[1][c], 0.0);
-                    let j1 = sel(uon, n01 * dv[0][c] + n11 * dv[1][c], 0.0);
-                    let j2 = sel(lon, jl[c], 0.0);
-                    vt.j[0][c][i] = j0;
-                    vt.j[1][c][i] = j1;
-                    vt.j[2][c][i] = j2;
-                    vt.wj[0][c][i] = au * j0;
-                    vt.wj[1][c][i] = au * j1;
-                    vt.wj[2][c][i] = al * j2;
+                    vt.j[0][c][i] = p.s[c];
+                    vt.j[1][c][i] = p.jl[c];
+                    vt.wj[0][c][i] = p.au * p.s[c];
+                    vt.wj[1][c][i] = p.al * p.jl[c];
                 }
             }
         }
         if CAUCHY {
+            let cc2 = self.cauchy_c * self.cauchy_c;
             for i in 0..TILE {
-                let cost = vt.cu[i] * cc2 * (vt.qu[i] / cc2).ln_1p() + vt.cl[i] * cc2 * (vt.ql[i] / cc2).ln_1p();
+                let cost = vt.cu[i] * cc2 * ln_1p(vt.qu[i] / cc2) + vt.cl[i] * cc2 * ln_1p(vt.ql[i] / cc2);
                 vt.cost[i] += cost;
             }
         }
     }
+}
+
+/// Per-pixel values of one view (see [`GridPass::pixel`]).
+#[derive(Debug, Default, Clone, Copy)]
+struct PixelOut {
+    cost: f64,
+    used: f64,
+    /// Rows of the up residual across the predicted direction and of the latitude.
+    s: [f64; 4],
+    jl: [f64; 4],
+    /// Their residuals and robust weights.
+    e: f64,
+    r: f64,
+    au: f64,
+    al: f64,
+    /// Cauchy: squared scaled residuals and confidences (cost computed afterwards).
+    qu: f64,
+    ql: f64,
+    cu: f64,
+    cl: f64,
 }
 
 /// `TILE` elements of `v` at `range` as a fixed-size array (no bounds checks in the loops).
@@ -498,7 +549,7 @@ fn reduce<const N: usize, const JAC: bool>(vt: &ViewTile, s: &mut GridSums) {
     let mut h = [[[0.0f64; L]; 4]; 4];
     let mut g = [[0.0f64; L]; 4];
     for blk in 0..TILE / L {
-        for row in 0..3 {
+        for row in 0..2 {
             let (wj, j, r) = (&vt.wj[row], &vt.j[row], &vt.r[row]);
             for a in 0..N {
                 for b in a..N {

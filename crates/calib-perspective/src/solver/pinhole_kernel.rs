@@ -5,7 +5,8 @@
 //! field, its Jacobian and the robust weights (the compiler vectorises it: square roots and
 //! divisions two pixels at a time), and a second pass accumulates cost, `JᵀJ` and `Jᵀr` in
 //! exactly the order of the scalar kernel, so the sums are bit-identical to it (terms of
-//! skipped residuals enter as exact zeros).
+//! skipped residuals enter as exact zeros; the Cauchy cost uses a branch-free `ln_1p` within
+//! a few ulp of libm's so that the loop still vectorises).
 use crate::fields::Px;
 use crate::model::UpFrame;
 
@@ -206,7 +207,7 @@ impl PinholePass {
         if CAUCHY {
             let c = self.cauchy_c;
             let x = q / (c * c);
-            (2.0 * (0.5 * c * c * x.ln_1p()), sel(q.is_finite(), 1.0 / (1.0 + x), 0.0))
+            (2.0 * (0.5 * c * c * super::vmath::ln_1p(x)), sel(q.is_finite(), 1.0 / (1.0 + x), 0.0))
         } else {
             let a = q.sqrt();
             let inl = q <= hk2;
