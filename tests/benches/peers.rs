@@ -24,7 +24,7 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::Instant;
 
-use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation, PerspectiveFields};
+use calib_perspective::{Calibrator, Config, FieldModel, FieldObservation};
 use calib_sphere::{Image, PixelFormat, detect_sphere};
 use calib_synth::perspective::{FieldCameraKind, FieldNoise, random_scene};
 use rand::SeedableRng;
@@ -77,23 +77,7 @@ fn perspective_calibrator(n: usize) -> Calibrator {
         FieldNoise { up_sigma_rad: 1f64.to_radians(), latitude_sigma_rad: 1f64.to_radians(), outlier_fraction: 0.1 };
     let mut cal = Calibrator::new(Config { model: FieldModel::Pinhole, ..Config::default() }).unwrap();
     for f in sc.fields(160, 120, &noise, &mut rng) {
-        let o = FieldObservation {
-            stamp_ns: 0,
-            image_width: 640,
-            image_height: 480,
-            fields: PerspectiveFields {
-                width: f.width,
-                height: f.height,
-                up: f.up,
-                latitude: f.latitude,
-                up_confidence: f.up_confidence,
-                latitude_confidence: f.latitude_confidence,
-            },
-            gravity_prior: None,
-            effective_samples: None,
-            intrinsics_sigma_floor: None,
-        };
-        cal.push(&o).unwrap();
+        cal.push(&FieldObservation::new(640, 480, f)).unwrap();
     }
     cal
 }

@@ -607,15 +607,8 @@ impl PerspectiveNode {
             up_confidence: p.up_confidence.map_or_else(ones, |c| c.2),
             latitude_confidence: p.latitude_confidence.map_or_else(ones, |c| c.2),
         };
-        let obs = FieldObservation {
-            stamp_ns: ns,
-            image_width: iw,
-            image_height: ih,
-            fields,
-            gravity_prior: self.gravity_prior(ns),
-            effective_samples: None,
-            intrinsics_sigma_floor: None,
-        };
+        let mut obs = FieldObservation::new(iw, ih, fields).with_stamp(ns);
+        obs.gravity_prior = self.gravity_prior(ns);
         let frame = img.header.frame_id.clone();
         self.push_view(stamp, &frame, obs, None, out)
     }

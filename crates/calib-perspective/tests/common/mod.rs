@@ -7,15 +7,7 @@ pub const IMAGE_W: u32 = 640;
 pub const IMAGE_H: u32 = 480;
 
 pub fn obs(f: &PerspectiveFields) -> FieldObservation {
-    FieldObservation {
-        stamp_ns: 0,
-        image_width: IMAGE_W,
-        image_height: IMAGE_H,
-        fields: f.clone(),
-        gravity_prior: None,
-        effective_samples: None,
-        intrinsics_sigma_floor: None,
-    }
+    FieldObservation::new(IMAGE_W, IMAGE_H, f.clone())
 }
 
 /// The acceptance noise of the issue: 1° on both fields, 10 % outliers.
