@@ -185,11 +185,28 @@ pub struct StreamingCalibrator {
 /// intrinsics evidence.
 const NEGLIGIBLE_INFO_GAIN: f64 = 1e-4;
 
+/// LM iterations of a frame's own intrinsics fit for the gate.
+const FRAME_ALONE_ITERATIONS: usize = 15;
+
 /// χ²_p(0.99) for p = 1, 2.
 const CHI2_99: [f64; 2] = [6.635, 9.210];
 
 fn logdet(m: &DMatrix<f64>) -> f64 {
     m.clone().cholesky().map_or(f64::NEG_INFINITY, |c| 2.0 * c.l().diagonal().iter().map(|d| d.ln()).sum::<f64>())
+}
+
+/// `sigma` raised to at least `diag(floor²)` in the matrix sense (the smallest covariance
+/// `>= sigma` and `>= diag(floor²)` along the whitened eigen-directions): a per-diagonal max
+/// would leave a thin direction of strongly correlated (log f, k) evidence (the dense fields a
+/// classical extractor renders from its own estimate) as overconfident as before.
+fn floor_covariance(sigma: &DMatrix<f64>, floor: &[f64; 2]) -> DMatrix<f64> {
+    let p = sigma.nrows();
+    let d: Vec<f64> = (0..p).map(|i| floor.get(i).copied().unwrap_or(0.0).max(1e-12)).collect();
+    let w = DMatrix::from_fn(p, p, |i, j| 0.5 * (sigma[(i, j)] + sigma[(j, i)]) / (d[i] * d[j]));
+    let e = nalgebra::SymmetricEigen::new(w);
+    let vals = e.eigenvalues.map(|v| if v.is_finite() { v.max(1.0) } else { v });
+    let w2 = &e.eigenvectors * DMatrix::from_diagonal(&vals) * e.eigenvectors.transpose();
+    DMatrix::from_fn(p, p, |i, j| w2[(i, j)] * d[i] * d[j])
 }
 
 impl StreamingCalibrator {
@@ -284,10 +301,11 @@ impl StreamingCalibrator {
         // The announced floors of the views' own evidence, averaged over the views.
         let floors: Vec<[f64; 2]> = views.iter().filter_map(|v| v.sigma_floor).collect();
         if floors.len() == views.len() {
-            for a in 0..self.p() {
-                let f2 = floors.iter().map(|f| f[a] * f[a]).sum::<f64>() / (n * n);
-                cov[(a, a)] = cov[(a, a)].max(f2);
+            let mut fl = [0.0; 2];
+            for (a, v) in fl.iter_mut().enumerate().take(self.p()) {
+                *v = (floors.iter().map(|f| f[a] * f[a]).sum::<f64>() / (n * n)).sqrt();
             }
+            cov = floor_covariance(&cov, &fl);
         }
         // Each keyframe carries its share of the joint information.
         let info = cov.clone().try_inverse().unwrap_or_else(|| DMatrix::zeros(self.p(), self.p())) / n;
@@ -339,22 +357,28 @@ impl StreamingCalibrator {
         };
         let up = state.ups[0];
         self.last_up = Some(up);
-        // The frame's own intrinsics evidence: sandwich covariance of its (2 + p) problem
-        // and the undamped Gauss–Newton step of its intrinsics from the current estimate.
-        let (_, bread, meat, lins) = st.joint_matrices(std::slice::from_ref(&view), &state);
-        let dim = 2 + p;
-        let g = DVector::from_fn(dim, |i, _| lins[0].g[i]);
-        let (Some(bi), Some(step)) = (bread.clone().lu().try_inverse(), bread.clone().lu().solve(&g)) else {
+        // The frame's own intrinsics: a damped LM on this frame alone from the current
+        // estimate (an undamped Gauss–Newton step runs far along the thin (log f, k) valley of
+        // one view's fields: real chessboard views stepped 0.3 in log f while agreeing to 1 %,
+        // which the gate read as a zoom), and the sandwich covariance of its (2 + p) problem
+        // at that optimum (at the fixed-intrinsics state a zoomed frame's residuals are large
+        // and its covariance meaningless), raised to the frame's announced floor.
+        let (alone, _, _, _) = st.lm(std::slice::from_ref(&view), state.clone(), FRAME_ALONE_ITERATIONS, false);
+        let at = if alone.l.is_finite() && alone.k.is_finite() && alone.ups[0].iter().all(|v| v.is_finite()) {
+            alone
+        } else {
+            state.clone()
+        };
+        let (_, bread, meat, _) = st.joint_matrices(std::slice::from_ref(&view), &at);
+        let Some(bi) = bread.clone().lu().try_inverse() else {
             return Ok(self.result_with(stamp_ns, up, FrameDecision::Tracked { info_gain: 0.0 }));
         };
         let sigma_frame = &bi * &meat * &bi;
         let mut sigma_n = sigma_frame.view((2, 2), (p, p)).into_owned();
         if let Some(fl) = view.sigma_floor {
-            for a in 0..p {
-                sigma_n[(a, a)] = sigma_n[(a, a)].max(fl[a] * fl[a]);
-            }
+            sigma_n = floor_covariance(&sigma_n, &fl);
         }
-        let delta = step.rows(2, p).into_owned();
+        let delta = DVector::from_fn(p, |i, _| if i == 0 { at.l - theta[0] } else { at.k - theta[1] });
         let d2 = (sigma_n.clone() + &cov).lu().solve(&delta).map_or(f64::INFINITY, |x| delta.dot(&x));
         let threshold = CHI2_99[p - 1];
         if d2 > threshold {
@@ -373,10 +397,11 @@ impl StreamingCalibrator {
         let s_n = sigma_n.clone().try_inverse().unwrap_or_else(|| DMatrix::zeros(p, p));
         let post = &lam + &s_n;
         let info_gain = logdet(&post) - logdet(&lam);
-        if info_gain.is_nan() || info_gain <= NEGLIGIBLE_INFO_GAIN {
-            // No intrinsics evidence (e.g. an up field only): it can neither confirm nor
-            // contradict the estimate, so it does not clear a run of gate rejections and is
-            // never a keyframe (its gravity relies entirely on the current intrinsics).
+        if info_gain.is_nan() || info_gain <= NEGLIGIBLE_INFO_GAIN || !view.has_latitude {
+            // No intrinsics evidence (e.g. an up field only; with a distortion model its
+            // curvature carries a little on k, but its vertical and pitch still rest on the
+            // current focal length): it can neither confirm nor contradict the estimate, so it
+            // does not clear a run of gate rejections and is never a keyframe.
             return Ok(self.result_with(stamp_ns, up, FrameDecision::Tracked { info_gain }));
         }
         self.rejections = 0;

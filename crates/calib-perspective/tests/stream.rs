@@ -43,7 +43,7 @@ fn converges_on_a_moving_camera() {
     let mut worst_gravity: f64 = 0.0;
     let mut rejected = 0;
     // The drift criterion (< 0.5σ over the last 10 keyframes) needs a few dozen frames.
-    for i in 0..60 {
+    for i in 0..90 {
         let (o, up) = frame(&cam, &mut rng, i);
         let r = s.push(&o).unwrap();
         assert!(!matches!(r.decision, FrameDecision::Reset { .. }), "frame {i}: {:?}", r.decision);
@@ -52,7 +52,7 @@ fn converges_on_a_moving_camera() {
             worst_gravity = worst_gravity.max((-g).dot(&up).clamp(-1.0, 1.0).acos().to_degrees());
         }
     }
-    // The gate runs at 99 %: about 0.6 false rejections are expected in 60 frames.
+    // The gate runs at 99 %: about 0.9 false rejections are expected in 90 frames.
     assert!(rejected <= 3, "{rejected} frames rejected by the gate");
     let p = s.progress();
     // 1° noise, 1200 px per frame: each frame alone gives f to ~0.3 %; 1 % is safe.

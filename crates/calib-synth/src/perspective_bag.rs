@@ -1,8 +1,9 @@
 //! `calib synth perspective-*` scenarios written as rosbag2 MCAP bags, with ground truth as JSON in
 //! the bag's custom_data (key `ground_truth`).
 //!
-//! - `perspective-rendered`: 8-bit grey images (640x480) of a synthetic Manhattan scene (random
-//!   axis-aligned 3D segments) through a pinhole camera of vfov 60°, one view every 0.5 s with
+//! - `perspective-rendered`: 8-bit grey images (640x480) of a rendered street (textured building
+//!   facades, ground, clutter; [`crate::perspective::render_scene`], 2x2 supersampling, 2-grey-level
+//!   noise) from a random viewpoint and yaw per view through a pinhole camera of vfov 60°, one view every 0.5 s with
 //!   known roll and pitch, on `/camera/image_raw`, plus an uncalibrated `/camera/camera_info`
 //!   (size only, K zero). Bad input mixed in: a blank frame (no lines), a frame with an
 //!   unsupported encoding and a truncated frame. `perspective-rendered-division` and
@@ -26,14 +27,15 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::perspective::{
-    FieldGrid, FieldNoise, PerspectiveFields, camera_from_world, perspective_fields, render_manhattan,
+    FieldGrid, FieldNoise, PerspectiveFields, RenderSettings, SceneKind, build_scene, camera_from_world,
+    perspective_fields, render_scene,
 };
 
 /// Scenarios this module writes: (name, what it holds).
 pub const SCENARIOS: &[(&str, &str)] = &[
     (
         "perspective-rendered",
-        "rendered 640x480 Manhattan-scene images, pinhole vfov 60 deg, 2 Hz, known roll/pitch; plus a blank, a wrongly encoded and a truncated frame",
+        "rendered 640x480 street-scene images, pinhole vfov 60 deg, 2 Hz, known roll/pitch; plus a blank, a wrongly encoded and a truncated frame",
     ),
     (
         "perspective-rendered-division",
@@ -54,8 +56,8 @@ pub const SCENARIOS: &[(&str, &str)] = &[
 pub const RENDERED_SIZE: (u32, u32) = (640, 480);
 /// Vertical field of view of `perspective-rendered`, degrees.
 pub const RENDERED_VFOV_DEG: f64 = 60.0;
-/// Segments drawn per rendered view.
-pub const RENDERED_LINES: usize = 60;
+/// Scene of the rendered scenarios (one scene per bag, a random viewpoint and yaw per view).
+pub const RENDERED_SCENE: SceneKind = SceneKind::Street;
 /// View rate of both scenarios, Hz.
 pub const VIEW_RATE_HZ: f64 = 2.0;
 /// Division parameter of `perspective-rendered-division`.
@@ -156,18 +158,15 @@ fn write_rendered(
     let dt_ns = (1e9 / VIEW_RATE_HZ) as i64;
     let mut views = Vec::new();
     let mut bad = Vec::new();
+    let scene = build_scene(RENDERED_SCENE, &mut rng);
+    let settings = RenderSettings { width: w as usize, height: h as usize, ..RenderSettings::default() };
     for i in 0..n {
         let ns = START_NS + i as i64 * dt_ns;
-        let (roll, pitch, yaw) = pose(i, n, &mut rng);
+        let (roll, pitch, _) = pose(i, n, &mut rng);
         let fi = if i >= n / 2 { f * zoom } else { f };
-        let data = render_manhattan(
-            &camera(fi),
-            &camera_from_world(roll, pitch, yaw),
-            w as usize,
-            h as usize,
-            RENDERED_LINES,
-            &mut rng,
-        );
+        let (position, yaw) = scene.random_viewpoint(&mut rng);
+        let data =
+            render_scene(&scene, &camera(fi), &camera_from_world(roll, pitch, yaw), &position, &settings, &mut rng);
         let img =
             Image { header: header(ns), height: h, width: w, encoding: "mono8".into(), is_bigendian: 0, step: w, data };
         bw.write("/camera/image_raw", ns as u64, &img)?;
@@ -195,7 +194,7 @@ fn write_rendered(
                     "distortion": lambda, "cx_px": cx, "cy_px": cy,
                     "width": w, "height": h, "vfov_rad": RENDERED_VFOV_DEG.to_radians(),
                     "zoom_factor_after_half": zoom },
-        "lines_per_view": RENDERED_LINES,
+        "scene": format!("{RENDERED_SCENE:?}"),
         "views": views, "bad_frames": bad,
         "topics": { "image": "/camera/image_raw", "camera_info": "/camera/camera_info" },
     });

@@ -102,22 +102,27 @@ fn chessboard_views_give_the_opencv_focal_length_and_consistent_subsets() {
     eprintln!(
         "left, simple_radial, 13 views: f {f:.1} px, k1 {k:.3} over {used} views (OpenCV {f_ref:.1}, {k_ref:.3})\n{text}"
     );
-    // Measured: f 527.7 px (-1.6 %), k1 -0.268 over 7 keyframes (of 13 frames: 4 rejected by the
-    // intrinsics gate, 1 up field only, 1 tracked). Bound: 5 % (the principal point
-    // assumption alone moves f by a few percent on these tilted-board views) and 0.05 on k1.
-    assert!((f / f_ref - 1.0).abs() < 0.05, "focal {f} vs OpenCV {f_ref}");
-    assert!((k - k_ref).abs() < 0.05, "k1 {k} vs OpenCV {k_ref}");
-    assert!(used >= 4, "only {used} views used");
+    // Measured: f 534.9 px (-0.2 %), k1 -0.263 over 8 keyframes of 13 frames (1 up field
+    // only, 2 refused by the intrinsics gate at d2 37 and 12 > 9.2, 2 tracked). Before the gate
+    // used each frame's own LM optimum with its covariance there (effective samples = distinct
+    // board lines, raised to the segment-level floor in the matrix sense): 7 keyframes,
+    // f 527.7 (-1.6 %), 4 frames refused at d2 29-382. Bound: 3 % (the principal point
+    // assumption alone moves f by a few percent on these tilted-board views), 0.03 on k1, and
+    // at least 7 views used.
+    assert!((f / f_ref - 1.0).abs() < 0.03, "focal {f} vs OpenCV {f_ref}");
+    assert!((k - k_ref).abs() < 0.03, "k1 {k} vs OpenCV {k_ref}");
+    assert!(used >= 7, "only {used} views used");
     // Per-view gravity relative to the board: the chosen vertical is one of the board's grid
     // directions, so the estimated up lies along the board's y axis (angle ~0) or at ~90 deg
-    // from it (its x axis). Measured: see the eprintln; bound 6 deg (curved edges, centre pp).
+    // from it (its x axis). Measured: within 1.5 deg of an
+    // axis on all 8 used views; bound 3 deg (curved edges, centre principal point).
     let names: Vec<String> = left.iter().map(|p| p.file_name().unwrap().to_string_lossy().to_string()).collect();
     for (i, up) in used_ups(dir.path(), "left_all") {
         let b = &board_up[&names[i]];
         let b = [b[0].as_f64().unwrap(), b[1].as_f64().unwrap(), b[2].as_f64().unwrap()];
         let d = (up[0] * b[0] + up[1] * b[1] + up[2] * b[2]).abs().min(1.0).acos().to_degrees();
         eprintln!("{}: up {up:.3?}, angle to the board's y axis {d:.2} deg", names[i]);
-        assert!(d < 6.0 || (d - 90.0).abs() < 6.0, "{}: up is {d:.1} deg from the board's y axis", names[i]);
+        assert!(d < 3.0 || (d - 90.0).abs() < 3.0, "{}: up is {d:.1} deg from the board's y axis", names[i]);
     }
     // Spread of the shared estimate over random subsets of 8 views (seeded shuffles).
     let mut fs = Vec::new();
@@ -141,7 +146,10 @@ fn chessboard_views_give_the_opencv_focal_length_and_consistent_subsets() {
     }
     let (lo, hi) = fs.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
     eprintln!("subsets: {} of 4 calibrated, f range {lo:.1}..{hi:.1} px", fs.len());
-    // Measured: see the eprintln. At least 3 of 4 subsets calibrate, all within 8 % of OpenCV.
-    assert!(fs.len() >= 3, "only {} of 4 subsets calibrated", fs.len());
-    assert!(fs.iter().all(|x| (x / f_ref - 1.0).abs() < 0.08), "subset focal lengths {fs:?} vs {f_ref}");
+    // Measured: 4 of 4 subsets calibrate over 4-6 views each, f 529.3..544.8 px (2.9 % range,
+    // about 2 reported sigma of a 4-view solve), k1 -0.253..-0.276. Bounds: all 4 calibrate,
+    // each within 3 % of OpenCV, and a range under 5 %.
+    assert!(fs.len() == 4, "only {} of 4 subsets calibrated", fs.len());
+    assert!(fs.iter().all(|x| (x / f_ref - 1.0).abs() < 0.03), "subset focal lengths {fs:?} vs {f_ref}");
+    assert!(hi / lo - 1.0 < 0.05, "subset focal range {lo}..{hi}");
 }

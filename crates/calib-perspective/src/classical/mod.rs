@@ -433,8 +433,14 @@ struct Refined {
     k: f64,
     assign: Vec<Option<usize>>,
     rms: f64,
-    /// σ of log f from the Gauss–Newton covariance (residual variance estimated).
+    /// σ of log f from the Gauss–Newton covariance (residual variance estimated, segments
+    /// independent).
     sigma_log_f: f64,
+    /// Same for the distortion parameter (infinite when it is not estimated).
+    sigma_k: f64,
+    /// Variance inflation for correlated segments: assigned segments per distinct scene line
+    /// (see [`lines_per_segment`]).
+    line_inflation: f64,
 }
 
 /// Residuals (px) of every assigned segment for rotation increment `w`, log-focal `l`, `k`.
@@ -518,6 +524,8 @@ fn refine_frame(
     let np = if free_k { 5 } else { 4 };
     let mut rms = f64::NAN;
     let mut sigma_log_f = f64::INFINITY;
+    let mut sigma_k = f64::INFINITY;
+    let mut line_inflation = 1.0;
     for _pass in 0..2 {
         let mut x = vec![0.0, 0.0, 0.0, fr.f.ln(), k];
         x.truncate(np);
@@ -636,13 +644,61 @@ fn refine_frame(
         rms = (res.iter().map(|e| e * e).sum::<f64>() / res.len().max(1) as f64).sqrt();
         let dof = (res.len() as f64 - np as f64).max(1.0);
         let s2 = cost / dof;
-        sigma_log_f = match (free_f, last_h.and_then(|h| h.try_inverse())) {
+        // The residuals of segments on one scene line (a facade edge or a board line broken
+        // into pieces) share that line's error: the independent observations are the lines.
+        line_inflation = 1.0 / lines_per_segment(raw, &assign, &fr, k, model, c).max(1e-3);
+        let hi = last_h.and_then(|h| h.try_inverse());
+        sigma_log_f = match (free_f, &hi) {
             (true, Some(hi)) => (hi[(3, 3)].max(0.0) * s2.max(1e-12)).sqrt(),
+            _ => f64::INFINITY,
+        };
+        sigma_k = match (free_k, &hi) {
+            (true, Some(hi)) => (hi[(4, 4)].max(0.0) * s2.max(1e-12)).sqrt(),
             _ => f64::INFINITY,
         };
         assign = assign_axes(raw, &fr, k, model, c, scale, ASSIGN_FACTOR * cfg.inlier_angle_rad);
     }
-    Refined { frame: fr, k, assign, rms, sigma_log_f }
+    Refined { frame: fr, k, assign, rms, sigma_log_f, sigma_k, line_inflation }
+}
+
+/// Distinct scene lines per assigned segment (0..1]: segments of one axis whose undistorted
+/// midpoints lie within 1.5 px of the line joining another's midpoint to the vanishing point,
+/// and whose direction agrees within 1°, count as one line.
+fn lines_per_segment(
+    raw: &[Segment],
+    assign: &[Option<usize>],
+    fr: &Frame,
+    k: f64,
+    model: FieldModel,
+    c: &Vector2<f64>,
+) -> f64 {
+    let cam = if model == FieldModel::Pinhole || k == 0.0 { None } else { camera_of(model, fr.f, k, [c.x, c.y]).ok() };
+    let mut lines: Vec<(usize, Vector3<f64>)> = Vec::new();
+    let mut n = 0usize;
+    for (s, a) in raw.iter().zip(assign) {
+        let Some(a) = *a else { continue };
+        let (Some(q0), Some(q1)) = (undistort(cam.as_ref(), &s.p0, c, fr.f), undistort(cam.as_ref(), &s.p1, c, fr.f))
+        else {
+            continue;
+        };
+        n += 1;
+        let m = (q0 + q1) / 2.0;
+        let d = fr.r.column(a).into_owned();
+        let vp = Vector3::new(fr.f * d.x + c.x * d.z, fr.f * d.y + c.y * d.z, d.z);
+        let l = Vector3::new(m.x, m.y, 1.0).cross(&vp);
+        let nl = l.xy().norm();
+        if nl < 1e-12 {
+            continue;
+        }
+        let l = l / nl;
+        let same = lines.iter().any(|(b, r)| {
+            *b == a && (r.x * m.x + r.y * m.y + r.z).abs() < 1.5 && r.xy().dot(&l.xy()).abs() > 1f64.to_radians().cos()
+        });
+        if !same {
+            lines.push((a, l));
+        }
+    }
+    if n == 0 { 1.0 } else { lines.len() as f64 / n as f64 }
 }
 
 /// Gaussian blur (peak-1 normalisation, i.e. `Σ src·exp(−d²/2σ²)`) of a `w x h` grid,
@@ -745,45 +801,35 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
     let distorted = cfg.model != FieldModel::Pinhole;
     let free_k = distorted && cfg.estimate_distortion;
     let k_prior = (hint.distortion.unwrap_or(0.0), cfg.distortion_prior_sigma.max(1e-6));
-    let mut k = if distorted { hint.distortion.unwrap_or(0.0) } else { 0.0 };
-    let mut f_cur = hint.focal_px;
-    let rounds = if free_k { cfg.alternations.max(1) } else { 1 };
+    let k0 = if distorted { hint.distortion.unwrap_or(0.0) } else { 0.0 };
+    // Starts of the alternation: the hint (or no distortion) and, for a free distortion without
+    // a hint, two barrel-distortion guesses at a nominal 60° vfov focal length: straight-line
+    // RANSAC on strongly curved segments (e.g. division λ = −0.25) can otherwise lock onto a
+    // wrong frame or find no vertical vanishing point. The start whose refined frame assigns
+    // the most segment length wins.
+    let mut starts = vec![(k0, hint.focal_px)];
+    if free_k && hint.distortion.is_none() {
+        let f_nom = hint.focal_px.unwrap_or(h / 2.0 / 30f64.to_radians().tan());
+        for &g in barrel_guesses(cfg.model) {
+            starts.push((g, Some(f_nom)));
+        }
+    }
     let mut found: Option<(Refined, bool)> = None;
     let mut last_vps: Vec<Vp> = Vec::new();
-    for _ in 0..rounds {
-        // Undistort the segments with the current estimate (identity for k = 0).
-        let cam = match (distorted && k != 0.0, f_cur) {
-            (true, Some(f)) => Some(camera_of(cfg.model, f, k, pp)?),
-            _ => None,
-        };
-        let fu = f_cur.unwrap_or(1.0);
-        // Distortion the segments of this round were undistorted with (0: none).
-        let k_used = if cam.is_some() { k } else { 0.0 };
-        let useg: Vec<Segment> = segs
-            .iter()
-            .map(|s| match (undistort(cam.as_ref(), &s.p0, &c, fu), undistort(cam.as_ref(), &s.p1, &c, fu)) {
-                (Some(p0), Some(p1)) => Segment { p0, p1 },
-                _ => Segment { p0: s.p0, p1: s.p0 + Vector2::new(1e-9, 0.0) },
-            })
-            .collect();
-        let vps = detect_vps(&useg, &c, scale, cfg, rng);
-        let Some((fr, own)) = manhattan_hypothesis(&vps, &useg, &c, scale, cfg, f_range, hint.focal_px) else {
+    let mut best_support = f64::NEG_INFINITY;
+    for (k_start, f_start) in starts {
+        let (res, vps) = alternate(&segs, &c, scale, pp, cfg, hint, f_range, k_prior, free_k, k_start, f_start, rng)?;
+        if let Some((rf, own)) = res {
+            let support: f64 =
+                segs.iter().zip(&rf.assign).filter(|(_, a)| a.is_some()).map(|(s, _)| s.length()).sum::<f64>()
+                    * if own { 1.0 } else { 0.5 };
+            if support > best_support {
+                best_support = support;
+                found = Some((rf, own));
+                last_vps = vps;
+            }
+        } else if found.is_none() {
             last_vps = vps;
-            break;
-        };
-        let rf = refine_frame(&segs, fr, k, k_prior, cfg.model, own, free_k && own, &c, scale, cfg);
-        let ok = rf.frame.f.is_finite() && rf.frame.f >= f_range.0 * 0.9 && rf.frame.f <= f_range.1 * 1.1;
-        if !ok {
-            break;
-        }
-        let settled = (rf.k - k_used).abs() < cfg.alternation_tolerance;
-        k = rf.k;
-        f_cur = Some(rf.frame.f);
-        last_vps = vps;
-        found = Some((rf, own));
-        if settled {
-            // Undistorting with this k again would find the same vanishing points.
-            break;
         }
     }
     let s = cfg.field_scale.max(1);
@@ -822,7 +868,7 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
         return Err(Error::VerticalTooTilted { tilt_deg: tilt.to_degrees(), max_deg: cfg.max_tilt_rad.to_degrees() });
     }
     let f = rf.frame.f;
-    let cam = camera_of(cfg.model, f, if distorted { k } else { 0.0 }, pp)?;
+    let cam = camera_of(cfg.model, f, if distorted { rf.k } else { 0.0 }, pp)?;
     let counts: Vec<usize> = (0..3).map(|a| rf.assign.iter().filter(|x| **x == Some(a)).count()).collect();
     let axis_segments = [counts[va], counts[(va + 1) % 3], counts[(va + 2) % 3]];
     let vert: Vec<&Segment> = segs.iter().zip(&rf.assign).filter(|(_, a)| **a == Some(va)).map(|(s, _)| s).collect();
@@ -895,20 +941,104 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
                 latitude_confidence: lat_c,
             },
             gravity_prior: None,
-            effective_samples: Some(all_in.len().max(1) as f64),
-            intrinsics_sigma_floor: Some([rf.sigma_log_f.max(cfg.focal_rel_sigma_floor), cfg.distortion_sigma_floor]),
+            // Independent observations: the distinct scene lines, not the segments.
+            effective_samples: Some((all_in.len().max(1) as f64 / rf.line_inflation.max(1.0)).max(1.0)),
+            intrinsics_sigma_floor: Some([
+                (rf.sigma_log_f * rf.line_inflation.sqrt()).max(cfg.focal_rel_sigma_floor),
+                if rf.sigma_k.is_finite() {
+                    (rf.sigma_k * rf.line_inflation.sqrt()).max(cfg.distortion_sigma_floor)
+                } else {
+                    cfg.distortion_sigma_floor
+                },
+            ]),
         },
         segments: segs,
         vertical_vp: to_px(vp_of(&up, fs_sc)),
         horizontal_vps: (0..3).filter(|&a| a != va).map(|a| to_px(vp_of(&cols[a], fs_sc))).collect(),
         focal_px: Some(f),
         focal_from_frame: own,
-        distortion: if distorted { k } else { 0.0 },
+        distortion: if distorted { rf.k } else { 0.0 },
         up_in_camera: Some(up),
         axis_segments,
         rms_px: rf.rms,
         focal_rel_sigma: rf.sigma_log_f,
     })
+}
+
+/// Barrel-distortion starts of the alternation per model (normalised units; about 6 % and
+/// 12 % radial shrink at the corner of a 60° vfov 4:3 image for the division model).
+fn barrel_guesses(model: FieldModel) -> &'static [f64] {
+    match model {
+        FieldModel::Pinhole => &[],
+        FieldModel::Division => &[-0.15, -0.3],
+        FieldModel::SimpleRadial => &[-0.1, -0.2],
+        FieldModel::Ucm => &[0.3, 0.6],
+    }
+}
+
+/// Result of [`alternate`]: the refined frame (and whether its focal is the frame's own) and
+/// the last vanishing points.
+type Alternation = (Option<(Refined, bool)>, Vec<Vp>);
+
+/// Rounds of "undistort with the current estimate, detect vanishing points, refine the
+/// Manhattan frame" from distortion `k` and focal `f_cur` (spec §6.2 a).
+#[allow(clippy::too_many_arguments)]
+fn alternate<R: Rng + ?Sized>(
+    segs: &[Segment],
+    c: &Vector2<f64>,
+    scale: f64,
+    pp: [f64; 2],
+    cfg: &ClassicalConfig,
+    hint: &ExtractionHint,
+    f_range: (f64, f64),
+    k_prior: (f64, f64),
+    free_k: bool,
+    k: f64,
+    f_cur: Option<f64>,
+    rng: &mut R,
+) -> Result<Alternation, Error> {
+    let distorted = cfg.model != FieldModel::Pinhole;
+    let (mut k, mut f_cur) = (k, f_cur);
+    let rounds = if free_k { cfg.alternations.max(1) } else { 1 };
+    let mut found: Option<(Refined, bool)> = None;
+    let mut last_vps: Vec<Vp> = Vec::new();
+    for _ in 0..rounds {
+        // Undistort the segments with the current estimate (identity for k = 0).
+        let cam = match (distorted && k != 0.0, f_cur) {
+            (true, Some(f)) => Some(camera_of(cfg.model, f, k, pp)?),
+            _ => None,
+        };
+        let fu = f_cur.unwrap_or(1.0);
+        // Distortion the segments of this round were undistorted with (0: none).
+        let k_used = if cam.is_some() { k } else { 0.0 };
+        let useg: Vec<Segment> = segs
+            .iter()
+            .map(|s| match (undistort(cam.as_ref(), &s.p0, c, fu), undistort(cam.as_ref(), &s.p1, c, fu)) {
+                (Some(p0), Some(p1)) => Segment { p0, p1 },
+                _ => Segment { p0: s.p0, p1: s.p0 + Vector2::new(1e-9, 0.0) },
+            })
+            .collect();
+        let vps = detect_vps(&useg, c, scale, cfg, rng);
+        let Some((fr, own)) = manhattan_hypothesis(&vps, &useg, c, scale, cfg, f_range, hint.focal_px) else {
+            last_vps = vps;
+            break;
+        };
+        let rf = refine_frame(segs, fr, k, k_prior, cfg.model, own, free_k && own, c, scale, cfg);
+        let ok = rf.frame.f.is_finite() && rf.frame.f >= f_range.0 * 0.9 && rf.frame.f <= f_range.1 * 1.1;
+        if !ok {
+            break;
+        }
+        let settled = (rf.k - k_used).abs() < cfg.alternation_tolerance;
+        k = rf.k;
+        f_cur = Some(rf.frame.f);
+        last_vps = vps;
+        found = Some((rf, own));
+        if settled {
+            // Undistorting with this k again would find the same vanishing points.
+            break;
+        }
+    }
+    Ok((found, last_vps))
 }
 
 /// Up field only (no focal length): from the vanishing point whose segments are closest to
