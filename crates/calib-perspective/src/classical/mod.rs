@@ -928,11 +928,10 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
     let to_px = |v: Vector3<f64>| Vector3::new(v.x * scale + c.x * v.z, v.y * scale + c.y * v.z, v.z);
     let _ = last_vps;
     Ok(ClassicalFields {
-        observation: FieldObservation {
-            stamp_ns: 0,
-            image_width: img.width as u32,
-            image_height: img.height as u32,
-            fields: PerspectiveFields {
+        observation: FieldObservation::new(
+            img.width as u32,
+            img.height as u32,
+            PerspectiveFields {
                 width: fw,
                 height: fh,
                 up: up_f,
@@ -940,18 +939,17 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
                 up_confidence: up_c,
                 latitude_confidence: lat_c,
             },
-            gravity_prior: None,
-            // Independent observations: the distinct scene lines, not the segments.
-            effective_samples: Some((all_in.len().max(1) as f64 / rf.line_inflation.max(1.0)).max(1.0)),
-            intrinsics_sigma_floor: Some([
-                (rf.sigma_log_f * rf.line_inflation.sqrt()).max(cfg.focal_rel_sigma_floor),
-                if rf.sigma_k.is_finite() {
-                    (rf.sigma_k * rf.line_inflation.sqrt()).max(cfg.distortion_sigma_floor)
-                } else {
-                    cfg.distortion_sigma_floor
-                },
-            ]),
-        },
+        )
+        // Independent observations: the distinct scene lines, not the segments.
+        .with_effective_samples((all_in.len().max(1) as f64 / rf.line_inflation.max(1.0)).max(1.0))
+        .with_intrinsics_sigma_floor([
+            (rf.sigma_log_f * rf.line_inflation.sqrt()).max(cfg.focal_rel_sigma_floor),
+            if rf.sigma_k.is_finite() {
+                (rf.sigma_k * rf.line_inflation.sqrt()).max(cfg.distortion_sigma_floor)
+            } else {
+                cfg.distortion_sigma_floor
+            },
+        ]),
         segments: segs,
         vertical_vp: to_px(vp_of(&up, fs_sc)),
         horizontal_vps: (0..3).filter(|&a| a != va).map(|a| to_px(vp_of(&cols[a], fs_sc))).collect(),
@@ -1117,11 +1115,10 @@ fn up_only(
         if u.y > 0.0 { -u } else { u }
     });
     Ok(ClassicalFields {
-        observation: FieldObservation {
-            stamp_ns: 0,
-            image_width: img.width as u32,
-            image_height: img.height as u32,
-            fields: PerspectiveFields {
+        observation: FieldObservation::new(
+            img.width as u32,
+            img.height as u32,
+            PerspectiveFields {
                 width: fw,
                 height: fh,
                 up,
@@ -1129,10 +1126,8 @@ fn up_only(
                 up_confidence: up_c,
                 latitude_confidence: vec![0.0; n],
             },
-            gravity_prior: None,
-            effective_samples: Some(vert.len().max(1) as f64),
-            intrinsics_sigma_floor: None,
-        },
+        )
+        .with_effective_samples(vert.len().max(1) as f64),
         segments: segs.to_vec(),
         vertical_vp: Vector3::new(v.x * scale + c.x * v.z, v.y * scale + c.y * v.z, v.z),
         horizontal_vps: Vec::new(),
