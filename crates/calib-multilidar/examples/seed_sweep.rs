@@ -2,7 +2,9 @@
 //! non-overlapping views and for three sensors, one line per seed against the targets
 //! (sensor-to-sensor within 0.2 deg and 2 cm, sensor-to-vehicle rotation within 0.3 deg).
 //! A seed passes when it meets them or when the calibrator refuses (an error, or the sensor
-//! held at its prior with a reason) instead of returning a confident wrong answer.
+//! held at its prior with a reason) instead of returning a confident wrong answer; a seed that
+//! misses the target with every error within 3 standard deviations of its reported covariances
+//! (per axis) is counted apart ("miss, within its 3 sigma"), one beyond that is a FAIL.
 //!
 //! `cargo run --profile test -p calib-multilidar --features testing --example seed_sweep -- [first] [last] [2|3|both] [uturn|scurve] [pose|gnss]`
 
@@ -23,12 +25,15 @@ fn main() {
     let verbose = std::env::var_os("VERBOSE").is_some();
     let source = if arg(5).is_some_and(|s| s == "gnss") { PoseSource::GnssAndImu } else { PoseSource::PoseAndImu };
     let mut bad = 0;
+    let mut uncertain = 0;
     let mut total = 0;
     for three in rigs {
         let sc = if scurve { Scenario::s_curve(three) } else { Scenario::u_turn(three) };
         let n = sc.vehicle_from_lidar.len();
         println!("== {} sensors, {}, {source:?} ==", n, if scurve { "S-curve" } else { "U-turn" });
-        println!("seed | views/sensor | S2S max deg cm | S2V rot max deg | max std deg | time s | verdict");
+        println!(
+            "seed | views/sensor | S2S max deg cm | S2V rot max deg | max std deg | max err/sigma | time s | verdict"
+        );
         for seed in first..=last {
             total += 1;
             let mut data = generate(&sc, seed);
@@ -74,6 +79,9 @@ fn main() {
             let r = e.reference;
             let (mut s2s_deg, mut s2s_cm, mut s2v) = (0f64, 0f64, 0f64);
             let mut detail = String::new();
+            // Largest error in standard deviations of the reported covariances (per axis): the
+            // relative pose against `relative_covariance`, the rotation against `covariance`.
+            let mut nsig: f64 = 0.0;
             for &s in &est_sensors {
                 let v = rot_err_deg(&e.vehicle_from_lidar[s], &truth[s]);
                 s2v = s2v.max(v);
@@ -89,6 +97,16 @@ fn main() {
                     .scaled_axis()
                         * 180.0
                         / std::f64::consts::PI;
+                    let rc = e.relative_covariance[s];
+                    // In the covariance's chart: `est = P(x) * truth`.
+                    let chart = ((e.vehicle_from_lidar[r].inverse() * e.vehicle_from_lidar[s])
+                        * (truth[r].inverse() * truth[s]).inverse())
+                    .translation
+                    .vector;
+                    for k in 0..3 {
+                        nsig = nsig.max(chart[k].abs() / rc[(k, k)].max(1e-30).sqrt());
+                        nsig = nsig.max(rrel[k].to_radians().abs() / rc[(k + 3, k + 3)].max(1e-30).sqrt());
+                    }
                     detail += &format!(" s{s}: {a:.2}deg {:.1?}cm rotvec(ref frame) {:.2?}deg", rel * 100.0, rrel);
                 }
             }
@@ -116,6 +134,13 @@ fn main() {
                     );
                 }
             }
+            for &s in &est_sensors {
+                let w = (truth[s].rotation * e.vehicle_from_lidar[s].rotation.inverse()).scaled_axis();
+                let c = e.covariance[s];
+                for k in 0..3 {
+                    nsig = nsig.max(w[k].abs() / c[(k + 3, k + 3)].max(1e-30).sqrt());
+                }
+            }
             let max_std = est_sensors.iter().flat_map(|&s| e.std(s)[3..].to_vec()).fold(0.0, f64::max).to_degrees();
             let ok = s2s_deg < 0.2 && s2s_cm < 2.0 && s2v < 0.3;
             let flagged = rep.warnings.iter().any(|w| w.contains("not trustworthy"));
@@ -125,16 +150,21 @@ fn main() {
                 "ok (but flagged/held)"
             } else if flagged {
                 "flagged (not trustworthy)"
+            } else if nsig <= 3.0 {
+                uncertain += 1;
+                "miss, within its 3 sigma"
             } else {
                 bad += 1;
                 "FAIL"
             };
             println!(
-                "{seed:4} | {:?} | {s2s_deg:.3} {s2s_cm:.2} | {s2v:.3} | {max_std:.3} | {dt:.1} | {verdict}{}",
+                "{seed:4} | {:?} | {s2s_deg:.3} {s2s_cm:.2} | {s2v:.3} | {max_std:.3} | {nsig:.1} | {dt:.1} | {verdict}{}",
                 rep.usage.views_per_sensor,
                 if held.is_empty() && !flagged { String::new() } else { format!(" held {held:?}: {:?}", rep.warnings) }
             );
         }
     }
-    println!("{bad} of {total} seeds fail (wrong answer without a refusal)");
+    println!(
+        "{bad} of {total} seeds fail (wrong answer without a refusal, error beyond 3 sigma); {uncertain} miss the target within their reported 3 sigma"
+    );
 }

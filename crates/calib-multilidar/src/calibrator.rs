@@ -3,9 +3,9 @@
 use crate::Error;
 use crate::direct::{DirectConfig, ResidualStats, register_direct};
 use crate::extract::{ExtractConfig, ExtractFailure, WorldBox, auto_target_box, extract_target_and_ground};
-use crate::mathx::{rot_rpy, wrap_angle};
+use crate::mathx::{rot_rpy, vec_from_iso, wrap_angle};
 use crate::observation::*;
-use crate::refine::{SensorView, ground_offsets, ground_tilts, refine_relative};
+use crate::refine::{SensorView, ground_offsets, ground_tilts, refine_relative, reject_inconsistent_ground};
 use crate::registration::{RegistrationConfig, register};
 use crate::solve::{AXIS_NAMES, SolveConfig, SolveOutput, ViewInput, obb_corners, solve_two_stage};
 use crate::ukf::{self, InitialState, Measurement, State, StateCov, UkfConfig};
@@ -57,7 +57,7 @@ pub struct Config {
     /// `prior_translation_std_m`) when that is larger.
     pub registration_rounds: Vec<RegistrationConfig>,
     /// Iterations of the sensor-level point-to-plane refinement of the sensor-to-sensor errors,
-    /// run before the last round (0: off; the last round then solves everything).
+    /// run before the last two rounds (0: off; every round then solves everything).
     pub relative_refine_iterations: usize,
     /// Two-stage solve.
     pub solve: SolveConfig,
@@ -385,6 +385,49 @@ fn thin(pts: &[Vector3<f64>], cap: usize) -> Vec<Vector3<f64>> {
     pts.iter().step_by(pts.len().div_ceil(cap.max(1)).max(1)).copied().collect()
 }
 
+/// Jacobian of the left perturbation `[t, rotation vector]` (as [`crate::mathx`]'s
+/// `iso_from_vec`) under conjugation: `a * P(x) * b = P(J x) * a * b` for `b = a^-1 *` anything,
+/// `J = [[R, [t]x R], [0, R]]` with `a = (R, t)`.
+fn adjoint(a: &Isometry3<f64>) -> Matrix6<f64> {
+    let r = a.rotation.to_rotation_matrix().into_inner();
+    let tx = a.translation.vector.cross_matrix();
+    let mut j = Matrix6::zeros();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(tx * r));
+    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
+    j
+}
+
+/// Clears the ground of the views whose ground is not credible ([`reject_inconsistent_ground`]).
+fn clean_ground(per_sensor: &mut [Vec<PosedTarget>]) {
+    let n = per_sensor.len();
+    let mut sensors = Vec::new();
+    let mut grounds = Vec::new();
+    for (s, v) in per_sensor.iter_mut().enumerate() {
+        for e in v.iter_mut() {
+            sensors.push(s);
+            grounds.push(std::mem::take(&mut e.2));
+        }
+    }
+    reject_inconsistent_ground(&sensors, &mut grounds, n);
+    let mut it = grounds.into_iter();
+    for v in per_sensor.iter_mut() {
+        for e in v.iter_mut() {
+            e.2 = it.next().unwrap_or_default();
+        }
+    }
+}
+
+/// The same for sensor-level views.
+fn clean_ground_views(sv: &mut [SensorView], n: usize) {
+    let sensors: Vec<usize> = sv.iter().map(|v| v.sensor).collect();
+    let mut grounds: Vec<Vec<Vector3<f64>>> = sv.iter_mut().map(|v| std::mem::take(&mut v.ground_pts)).collect();
+    reject_inconsistent_ground(&sensors, &mut grounds, n);
+    for (v, g) in sv.iter_mut().zip(grounds) {
+        v.ground_pts = g;
+    }
+}
+
 /// Source indices for the filter's gate statistics.
 const SRC_POSE: usize = 0;
 const SRC_ODOM_POSE: usize = 1;
@@ -397,7 +440,15 @@ const N_SRC: usize = 6;
 const PROGRESS_POSE_TOLERANCE_S: f64 = 0.5;
 /// Heading change below which the drive counts as straight for the progress hint (rad).
 const STRAIGHT_HEADING_RAD: f64 = 0.35;
-/// Passes of (ground heights, sensor-level refinement) before the last round.
+/// Rounds preceded by the sensor-level refinement (the last ones). Before the last but one, the
+/// refinement only gives the per-view registration a better start and that round's solve
+/// frees every error again: the refinement holds the reference sensor, and a reference still
+/// carrying a common rotation error of a few tenths of a degree smears its own surface model
+/// across headings, which the refinement then fits the other sensors to (2-sensor seed 28: 0.5
+/// degree and 7 cm off after one refinement; the per-view solve after it was within 0.1 degree
+/// and 1 cm, and a second refinement from there within the target).
+const REFINE_ROUNDS: usize = 2;
+/// Passes of (ground heights, sensor-level refinement) before each of those rounds.
 const REFINE_PASSES: usize = 1;
 /// A sensor whose ground near the target lies farther than this from the reference's after
 /// calibration is reported (m): 2.5 times the 2 cm ground roughness + range noise of a road.
@@ -903,6 +954,7 @@ impl Calibrator {
         let n = self.cfg.initial_vehicle_from_lidar.len();
         let (init, meas) = self.motion_measurements()?;
         let traj = ukf::filter_and_smooth(&init, &meas, N_SRC, &self.cfg.ukf)?;
+
         let mut usage = Usage {
             views_per_sensor: vec![0; n],
             no_pose: vec![0; n],
@@ -986,13 +1038,18 @@ impl Calibrator {
         let mut final_ground_offsets = vec![None; n];
         let mut final_ground_tilts = vec![None; n];
         let mut cross_check: Vec<Option<Vector6<f64>>> = vec![None; n];
+        let mut cross_check_common: Option<Vector6<f64>> = None;
+        // Covariance of the sensor-level refinement's relative corrections (vehicle frame).
+        let mut refine_cov: Vec<Option<Matrix6<f64>>> = vec![None; n];
         for (round, rc) in self.cfg.registration_rounds.iter().enumerate() {
             let mut reg_cfg = rc.clone();
             if round == 0 {
                 reg_cfg.sigma0_m = reg_cfg.sigma0_m.max(expected_m.min(MAX_COARSE_SIGMA_M));
             }
             let is_last = round + 1 == self.cfg.registration_rounds.len();
-            let refine_now = is_last && round > 0 && self.cfg.relative_refine_iterations > 0;
+            let refine_now = round + REFINE_ROUNDS >= self.cfg.registration_rounds.len()
+                && round > 0
+                && self.cfg.relative_refine_iterations > 0;
             if refine_now {
                 let mut sv = Vec::new();
                 let mut seen = vec![0usize; n];
@@ -1011,6 +1068,7 @@ impl Calibrator {
                         });
                     }
                 }
+                clean_ground_views(&mut sv, n);
                 let reference = seen.iter().position(|&c| c >= min_views).unwrap_or(0);
                 // Heights: every sensor's ground near the target onto the reference's (a flat
                 // patch of ground). The target's vertical faces leave a sensor's height free and
@@ -1038,7 +1096,10 @@ impl Calibrator {
                     if pass == REFINE_PASSES {
                         break;
                     }
-                    let corr = refine_relative(&sv, n, reference, &reg_cfg, self.cfg.relative_refine_iterations);
+                    let (corr, covs) =
+                        refine_relative(&sv, n, reference, &reg_cfg, self.cfg.relative_refine_iterations);
+
+                    refine_cov = covs;
                     for (s, k) in corr.iter().enumerate() {
                         current[s] = k * current[s];
                         move_sensor(&mut sv, s, k);
@@ -1059,6 +1120,7 @@ impl Calibrator {
                     Err(_) => u.target_rejected[p.sensor] += 1,
                 }
             }
+            clean_ground(&mut per_sensor);
             let mut views: Vec<Vec<Vector3<f64>>> = Vec::new();
             let mut meta: Vec<(usize, Isometry3<f64>)> = Vec::new();
             for (s, v) in per_sensor.iter().enumerate() {
@@ -1082,6 +1144,7 @@ impl Calibrator {
                 return Err(Error::TooFewTargetSweeps { min: min_views, got: active });
             }
             let reg = register(&views, None, &reg_cfg)?;
+
             let rms: Vec<f64> = reg.view_rms_m.iter().copied().filter(|v| v.is_finite()).collect();
             let med = crate::mathx::median(&rms);
             let mut inputs = Vec::new();
@@ -1103,13 +1166,14 @@ impl Calibrator {
             let corners = obb_corners(&reg.centres);
             let prior_std = (self.cfg.prior_translation_std_m, self.cfg.prior_rotation_std_rad);
             let mut solve_cfg = self.cfg.solve.clone();
-            if refine_now {
+            if refine_now && is_last {
                 // The relative errors come from the sensor-level refinement; this solve only
                 // adds the common (sensor-to-vehicle) error.
                 solve_cfg.solve_relative = false;
             }
             let out = solve_two_stage(&inputs, &current, &corners, prior_std, &solve_cfg)?;
-            if refine_now {
+
+            if refine_now && is_last {
                 // Cross-check of the sensor-level refinement (which set the sensor-to-sensor
                 // errors of this round) against the per-view registration of this round: the
                 // two-stage solve with the relative errors free. Both see the same data through
@@ -1120,7 +1184,12 @@ impl Calibrator {
                 // reference with a large common roll error smearing its own surface model).
                 // The disagreement joins the covariance, and a large one is reported.
                 let free = solve_two_stage(&inputs, &current, &corners, prior_std, &self.cfg.solve)?;
+
                 cross_check = cross_check_relative(&out, &free);
+                cross_check_common = (free.reference == out.reference).then(|| {
+                    let r = out.reference;
+                    vec_from_iso(&(free.vehicle_from_lidar[r] * out.vehicle_from_lidar[r].inverse()))
+                });
             }
             let mut pts_initial = Vec::new();
             let mut pts_final = Vec::new();
@@ -1197,14 +1266,54 @@ impl Calibrator {
                 let pr = self.cfg.prior_rotation_std_rad.powi(2);
                 for k in 3..5 {
                     out.relative_covariance[s][(k, k)] = out.relative_covariance[s][(k, k)].max(2.0 * pr);
-                    out.covariance[s][(k, k)] = out.covariance[s][(k, k)].max(pr);
+                }
+                // Sensors that see the target at different headings see a COMMON roll / pitch
+                // error as a ground tilt between them (twice the error for opposite headings:
+                // seen on 3-sensor seeds 13, 23, 28 with the rig's roll 0.7-1.7 degrees off and
+                // a 1.3-1.7 degree tilt), so every sensor's roll and pitch get the prior.
+                for (c, &act) in out.covariance.iter_mut().zip(&out.active) {
+                    if act {
+                        for k in 3..5 {
+                            c[(k, k)] = c[(k, k)].max(pr);
+                        }
+                    }
                 }
                 warnings.push(format!(
-                    "sensor {s}: its ground near the target is tilted {:.2} degrees ({:.1} sigma) against sensor {}'s after calibration; its roll and pitch relative to that sensor are not trustworthy (uneven ground, or views that share no surface)",
+                    "sensor {s}: its ground near the target is tilted {:.2} degrees ({:.1} sigma) against sensor {}'s after calibration; its roll and pitch relative to that sensor, and the roll and pitch of every sensor to the vehicle, are not trustworthy (uneven ground, or views that share no surface)",
                     t.angle_rad.to_degrees(),
                     t.sigmas,
                     out.reference
                 ));
+            }
+        }
+        // The relative poses come from the refinement: its (cluster-robust) covariance joins
+        // both covariances, the relative one turned into the reference frame.
+        let tr_inv = out.vehicle_from_lidar[out.reference].inverse();
+        let ad = adjoint(&tr_inv);
+        for (s, c) in refine_cov.iter().enumerate() {
+            let Some(c) = c else { continue };
+            if s == out.reference || !out.active.get(s).copied().unwrap_or(false) {
+                continue;
+            }
+            out.covariance[s] += c;
+            out.relative_covariance[s] += ad * c * ad.transpose();
+        }
+        // The two solves' common (sensor-to-vehicle) errors differ too: the difference of the
+        // reference's extrinsic joins every sensor's covariance (2-sensor seeds reported the
+        // reference's rotation to 0.01 degree while 0.05-0.1 degree off; the solves differed by
+        // about that).
+        if let Some(mut d) = cross_check_common {
+            // Axes held at their prior keep exactly the prior's variance.
+            for (a, ok) in out.common_observable.iter().enumerate() {
+                if !ok {
+                    d[a] = 0.0;
+                }
+            }
+            let extra = d * d.transpose();
+            for (c, &act) in out.covariance.iter_mut().zip(&out.active) {
+                if act {
+                    *c += extra;
+                }
             }
         }
         for (s, d) in cross_check.iter().enumerate() {

@@ -101,27 +101,39 @@ pub fn fit_ground<R: Rng>(pts: &[Vector3<f64>], cfg: &ExtractConfig, rng: &mut R
         return None;
     }
     let cos_tilt = cfg.ground_max_tilt_rad.cos();
+    // Hypotheses first (the generator's draws in the same order), then their counts; a count
+    // stops once the hypothesis can no longer beat the best so far (it only wins with more).
+    let hyps: Vec<Option<Plane>> = (0..cfg.ransac_iterations)
+        .map(|_| {
+            let a = pts[rng.random_range(0..pts.len())];
+            let b = pts[rng.random_range(0..pts.len())];
+            let c = pts[rng.random_range(0..pts.len())];
+            let n = (b - a).cross(&(c - a));
+            let nn = n.norm();
+            if nn < 1e-9 {
+                return None;
+            }
+            let mut n = n / nn;
+            if n.z < 0.0 {
+                n = -n;
+            }
+            (n.z >= cos_tilt).then(|| Plane { normal: n, d: n.dot(&a) })
+        })
+        .collect();
     let mut best: Option<(usize, Plane)> = None;
-    for _ in 0..cfg.ransac_iterations {
-        let a = pts[rng.random_range(0..pts.len())];
-        let b = pts[rng.random_range(0..pts.len())];
-        let c = pts[rng.random_range(0..pts.len())];
-        let n = (b - a).cross(&(c - a));
-        let nn = n.norm();
-        if nn < 1e-9 {
-            continue;
+    for pl in hyps.into_iter().flatten() {
+        let need = best.map_or(0, |(bc, _)| bc + 1);
+        let mut count = 0usize;
+        for (i, p) in pts.iter().enumerate() {
+            if (pl.normal.dot(p) - pl.d).abs() < cfg.ground_distance_m {
+                count += 1;
+            }
+            if count + (pts.len() - 1 - i) < need {
+                break;
+            }
         }
-        let mut n = n / nn;
-        if n.z < 0.0 {
-            n = -n;
-        }
-        if n.z < cos_tilt {
-            continue;
-        }
-        let d = n.dot(&a);
-        let count = pts.iter().filter(|p| (n.dot(p) - d).abs() < cfg.ground_distance_m).count();
-        if best.is_none_or(|(bc, _)| count > bc) {
-            best = Some((count, Plane { normal: n, d }));
+        if best.is_none() || count >= need {
+            best = Some((count, pl));
         }
     }
     best.filter(|(c, _)| *c >= 3).map(|(_, p)| p)
@@ -131,19 +143,9 @@ pub fn fit_ground<R: Rng>(pts: &[Vector3<f64>], cfg: &ExtractConfig, rng: &mut R
 pub fn remove_outliers(pts: &[Vector3<f64>], radius: f64, min_neighbours: usize) -> Vec<Vector3<f64>> {
     let grid = Grid::new(pts, radius);
     let r2 = radius * radius;
-    pts.iter()
-        .enumerate()
-        .filter(|(i, p)| {
-            let mut n = 0usize;
-            grid.for_each_near(p, |j| {
-                if j != *i && (pts[j] - **p).norm_squared() <= r2 {
-                    n += 1;
-                }
-            });
-            n >= min_neighbours
-        })
-        .map(|(_, p)| *p)
-        .collect()
+    // Independent per point: threads over points, counting stops at `min_neighbours`.
+    let keep = crate::mathx::par_map(pts, |i, p| grid.has_neighbours(pts, p, r2, i, min_neighbours));
+    pts.iter().zip(keep).filter(|(_, k)| *k).map(|(p, _)| *p).collect()
 }
 
 /// Extracts the target points of one world-frame sweep.

@@ -34,11 +34,13 @@
 //! every sweep (and every point when per-point times are given); target box (configured or
 //! automatic); per round of `Config::registration_rounds` (coarse to fine): world clouds with
 //! the current extrinsics, target extraction (the target and the ground in its box), joint
-//! registration, two-stage solve, update. Before the last round a sensor-level point-to-plane
-//! refinement (private module `refine`) refines the sensor-to-sensor errors with every view of
-//! a sensor moving rigidly with its extrinsic, each sensor against a surface model of the other
-//! sensors' views and against the ground; the last round's solve then only estimates the
-//! common error.
+//! registration, two-stage solve, update. Before the last two rounds a sensor-level
+//! point-to-plane refinement (private module `refine`) refines the sensor-to-sensor errors with
+//! every view of a sensor moving rigidly with its extrinsic, each sensor against a surface model
+//! of the other sensors' views and against the ground. After the first of them the round's solve
+//! frees every error again (the refinement holds the reference sensor, and a reference that
+//! still carries a common rotation error smears its own surface model across headings); the last
+//! round's solve keeps the refined sensor-to-sensor errors and only estimates the common error.
 //!
 //! Heights. Sensors that see the target from different sides share its vertical faces but
 //! little else; vertical faces say nothing about height, and the top faces are seen at grazing
@@ -48,19 +50,29 @@
 //! sensor's height is set so its ground matches the reference's (a joint fit with one common
 //! slope and one height per sensor), and after the solve a sensor whose ground still
 //! disagrees by more than 5 cm is reported with a warning and the prior's height variance.
-//! This assumes the ground within the target box is flat (a plane, any slope). The refinement
+//! This assumes the ground within the target box is flat (a plane, any slope). A view's ground
+//! that does not lie on the joint fit (RMS above 2 cm and 3 sigma: a RANSAC plane that caught the
+//! foot of a target face) is dropped, and a sensor with ground in fewer than 3 views keeps none
+//! (one or two views near the target put a left sensor's ground 2-7 cm off and moved its
+//! height by that; 3-sensor seeds 21, 26, 27). The refinement
 //! uses a sensor's ground residuals only from views whose ground is a patch at least 1 m wide,
 //! and only for a sensor with five such views: a narrow strip at one range ties the height to
 //! the tilt about the strip and, weighted by its many points, pulled a 10-view left sensor
 //! 0.8 degree off (3-sensor seeds 13 and 15 of session 3). A sensor whose ground plane is
 //! tilted against the reference's by more than 0.3 degree AND by more than 3.7 standard
 //! deviations of the two plane normals (their fit covariances, with a 0.1 degree floor) is
-//! reported and gets the prior's roll and pitch variance.
+//! reported and gets the prior's roll and pitch variance, relative and, for every sensor, to the
+//! vehicle (sensors that see the target at different headings see a common roll / pitch error
+//! as a tilt between their grounds).
 //!
 //! Cross-check. In the last round the two-stage solve is run a second time with the
 //! sensor-to-sensor errors free (the per-view registration's answer) and compared with the
 //! refinement's; the difference `d` per sensor is added to its covariances as `d d^T`, and a
 //! difference above 0.5 degree or 8 cm is reported as not trustworthy.
+//!
+//! The sensor-to-sensor covariance also carries the refinement's own covariance, cluster-robust
+//! with the views as clusters (`H^-1 (sum_j g_j g_j^T + lag-1 terms) H^-1`): the points of one
+//! view share its pose and model errors, so the point-count covariance would be far too small.
 //!
 //! Covariances are Gauss-Newton covariances scaled by the residual variance; the pair residuals
 //! share views, so the naive pair covariance is multiplied by `M/2` (`M` views), which makes it

@@ -89,6 +89,42 @@ impl Grid {
     }
 }
 
+impl Grid {
+    /// Whether at least `k` stored points other than `skip` lie within `sqrt(r2)` of `p` (`r2`
+    /// at most the cell size squared); stops counting at `k`.
+    pub(crate) fn has_neighbours(
+        &self,
+        pts: &[Vector3<f64>],
+        p: &Vector3<f64>,
+        r2: f64,
+        skip: usize,
+        k: usize,
+    ) -> bool {
+        if k == 0 {
+            return true;
+        }
+        let (kx, ky, kz) = voxel_key(p, self.cell);
+        let mut n = 0usize;
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(v) = self.map.get(&(kx + dx, ky + dy, kz + dz)) {
+                        for &i in v {
+                            if i != skip && (pts[i] - p).norm_squared() <= r2 {
+                                n += 1;
+                                if n >= k {
+                                    return true;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
 /// Voxel-grid downsampling: the centroid of the points in each occupied voxel, sorted by key so
 /// the result does not depend on hash order.
 pub(crate) fn voxel_downsample(pts: &[Vector3<f64>], cell: f64) -> Vec<Vector3<f64>> {

@@ -50,15 +50,27 @@ const GATE_SHRINK: f64 = 0.7;
 const DAMPING: f64 = 1e-4;
 
 /// Returns the correction `C_s` per sensor (identity for the reference and absent sensors): the
-/// refined extrinsic is `C_s * vehicle_from_lidar_s`.
+/// refined extrinsic is `C_s * vehicle_from_lidar_s`; and per sensor the covariance of `C_s`
+/// (left perturbation `[t, rotation vector]`, vehicle frame; `None` for the reference, absent
+/// sensors and sensors with fewer than [`MIN_COVARIANCE_VIEWS`] views).
+///
+/// The covariance is the cluster-robust ("sandwich") one with the views as clusters,
+/// `H^-1 (sum_j g_j g_j^T + lag-1 terms) H^-1` for the Gauss-Newton matrix `H` of the sensor and
+/// the gradient `g_j` of its view `j` at the solution, with Bartlett weight 1/2 on consecutive
+/// views and the small-sample factor `M / (M - 1)`. The points of one view share its pose error
+/// and the surface-model errors where it looks, so the point-count covariance `sigma^2 H^-1`
+/// is far too small (0.05 degree reported where seeds missed by 0.2); the scatter of the views'
+/// pulls is what the data say about the sensor's pose.
 pub(crate) fn refine_relative(
     views: &[SensorView],
     n_sensors: usize,
     reference: usize,
     cfg: &RegistrationConfig,
     iterations: usize,
-) -> Vec<Isometry3<f64>> {
+) -> (Vec<Isometry3<f64>>, Vec<Option<Matrix6<f64>>>) {
     let mut corr = vec![Isometry3::identity(); n_sensors];
+    let mut covs = vec![None; n_sensors];
+    let mut done = false;
     let st2 = cfg.centre_spacing_m.powi(2);
     // Ground residuals only from views whose ground is a patch, not a strip: a narrow strip at
     // one range ties the sensor's height to its tilt about the strip (both move the strip
@@ -80,9 +92,10 @@ pub(crate) fn refine_relative(
             *w = false;
         }
     }
-    for it in 0..iterations {
+    for it in 0..=iterations {
+        let eval_only = done || it == iterations;
         // Wide gate first so a sensor still off by decimetres is pulled in, then the fine one.
-        let gate_floor = INITIAL_GATE_M * GATE_SHRINK.powi(it as i32);
+        let gate_floor = INITIAL_GATE_M * GATE_SHRINK.powi(it.min(iterations.saturating_sub(1)) as i32);
         let huber = cfg.huber_m.max(gate_floor / PLANE_GATE_SIGMAS);
         let moved: Vec<Vec<Vector3<f64>>> = views
             .iter()
@@ -129,10 +142,12 @@ pub(crate) fn refine_relative(
         }
         let mut h = vec![Matrix6::<f64>::zeros(); n_sensors];
         let mut g = vec![Vector6::<f64>::zeros(); n_sensors];
+        let mut gv = vec![Vector6::<f64>::zeros(); views.len()];
         for (vi, ((v, pts), gpts)) in views.iter().zip(&moved).zip(&moved_ground).enumerate() {
             if v.sensor == reference {
                 continue;
             }
+            let g_before = g[v.sensor];
             let rinv = v.world_from_vehicle.rotation.inverse();
             if let Some(pl) = plane.filter(|_| wide_ground[vi]) {
                 let nv = rinv * pl.n;
@@ -178,6 +193,15 @@ pub(crate) fn refine_relative(
                 h[v.sensor] += w * j * j.transpose();
                 g[v.sensor] += w * r * j;
             }
+            gv[vi] = g[v.sensor] - g_before;
+        }
+        if eval_only {
+            for (s, c) in covs.iter_mut().enumerate() {
+                if s != reference {
+                    *c = sandwich(views, &gv, s, &h[s]);
+                }
+            }
+            break;
         }
         let mut step_norm: f64 = 0.0;
         for s in 0..n_sensors {
@@ -191,10 +215,36 @@ pub(crate) fn refine_relative(
             corr[s] = iso_from_vec(&dx) * corr[s];
         }
         if step_norm < 1e-7 {
-            break;
+            done = true;
         }
     }
-    corr
+    (corr, covs)
+}
+
+/// Fewest views of a sensor for its sandwich covariance.
+pub(crate) const MIN_COVARIANCE_VIEWS: usize = 3;
+
+/// Cluster-robust covariance of sensor `s` from its views' gradients `gv` (views in time order
+/// within a sensor) and its Gauss-Newton matrix `h` (see [`refine_relative`]).
+fn sandwich(views: &[SensorView], gv: &[Vector6<f64>], s: usize, h: &Matrix6<f64>) -> Option<Matrix6<f64>> {
+    let idx: Vec<usize> = (0..views.len()).filter(|&j| views[j].sensor == s).collect();
+    let m = idx.len();
+    if m < MIN_COVARIANCE_VIEWS || h.trace() <= 0.0 {
+        return None;
+    }
+    let mut meat = Matrix6::<f64>::zeros();
+    for (k, &j) in idx.iter().enumerate() {
+        meat += gv[j] * gv[j].transpose();
+        if let Some(&j2) = idx.get(k + 1) {
+            let c = gv[j] * gv[j2].transpose();
+            meat += 0.5 * (c + c.transpose());
+        }
+    }
+    meat *= m as f64 / (m - 1) as f64;
+    let damp = DAMPING * h.trace() / 6.0;
+    let hi = (h + Matrix6::identity() * damp).try_inverse()?;
+    let c = hi * meat * hi;
+    Some((c + c.transpose()) * 0.5)
 }
 
 /// Smallest standard deviation across a view's ground points (m) for its ground residuals in
@@ -229,13 +279,43 @@ fn joint_ground(
     reference: usize,
     floor: f64,
 ) -> Option<(GroundPlane, Vec<GroundOffset>)> {
-    let total: usize = grounds.iter().filter(|g| g.len() >= MIN_GROUND_POINTS).map(Vec::len).sum();
+    let sensors: Vec<usize> = views.iter().map(|v| v.sensor).collect();
+    joint_ground_by(&sensors, grounds, n_sensors, reference, floor)
+}
+
+/// Views with ground of each sensor (at least [`MIN_GROUND_POINTS`] points).
+fn ground_views_per_sensor(sensors: &[usize], grounds: &[Vec<Vector3<f64>>], n_sensors: usize) -> Vec<usize> {
+    let mut c = vec![0usize; n_sensors];
+    for (s, g) in sensors.iter().zip(grounds) {
+        if g.len() >= MIN_GROUND_POINTS && *s < n_sensors {
+            c[*s] += 1;
+        }
+    }
+    c
+}
+
+/// [`joint_ground`] with the sensor of each ground given directly. A sensor with ground in
+/// fewer than [`MIN_GROUND_VIEWS`] views takes no part: one or two views of ground would set its
+/// height (and through it its tilt) from one place.
+fn joint_ground_by(
+    sensors: &[usize],
+    grounds: &[Vec<Vector3<f64>>],
+    n_sensors: usize,
+    reference: usize,
+    floor: f64,
+) -> Option<(GroundPlane, Vec<GroundOffset>)> {
+    let per = ground_views_per_sensor(sensors, grounds, n_sensors);
+    let usable = |s: usize, g: &Vec<Vector3<f64>>| g.len() >= MIN_GROUND_POINTS && per[s] >= MIN_GROUND_VIEWS;
+    let total: usize = sensors.iter().zip(grounds).filter(|(s, g)| usable(**s, g)).map(|(_, g)| g.len()).sum();
     let stride = total.div_ceil(MAX_GROUND_FIT_POINTS).max(1);
     let mut pts: Vec<(usize, Vector3<f64>)> = Vec::new();
-    for (v, g) in views.iter().zip(grounds) {
-        if g.len() >= MIN_GROUND_POINTS {
-            pts.extend(g.iter().step_by(stride).map(|p| (v.sensor, *p)));
+    for (s, g) in sensors.iter().zip(grounds) {
+        if usable(*s, g) {
+            pts.extend(g.iter().step_by(stride).map(|p| (*s, *p)));
         }
+    }
+    if pts.is_empty() {
+        return None;
     }
     let mut count = vec![0usize; n_sensors];
     for (s, _) in &pts {
@@ -347,7 +427,13 @@ fn plane_with_cov(pts: &[Vector3<f64>]) -> Option<(Vector3<f64>, nalgebra::Matri
 /// is hidden by a height error (both move its view of a distant target the same way) shows the
 /// tilt here, if its ground is wide enough to show it.
 pub(crate) fn ground_tilts(views: &[SensorView], n_sensors: usize, reference: usize) -> Vec<Option<GroundTilt>> {
+    let sensors: Vec<usize> = views.iter().map(|v| v.sensor).collect();
+    let grounds: Vec<Vec<Vector3<f64>>> = views.iter().map(|v| v.ground_pts.clone()).collect();
+    let per = ground_views_per_sensor(&sensors, &grounds, n_sensors);
     let fit = |s: usize| {
+        if per.get(s).copied().unwrap_or(0) < MIN_GROUND_VIEWS {
+            return None;
+        }
         let pts: Vec<Vector3<f64>> = views
             .iter()
             .filter(|v| v.sensor == s && v.ground_pts.len() >= MIN_GROUND_POINTS)
@@ -375,4 +461,121 @@ pub(crate) fn ground_tilts(views: &[SensorView], n_sensors: usize, reference: us
             Some(GroundTilt { angle_rad, sigmas: chi2.sqrt() })
         })
         .collect()
+}
+
+/// Fewest views with ground for a sensor's ground to enter the joint ground fit, the height
+/// alignment and the ground checks.
+pub(crate) const MIN_GROUND_VIEWS: usize = 3;
+
+/// A view's ground points whose RMS height about their sensor's plane in the joint fit exceeds
+/// this (m), and three times the fit's robust sigma, are not ground. True ground seen at 2 cm
+/// range noise lies within 0.5 cm of its plane, and a sensor tilted by the 3 degree prior error
+/// spreads a 1 m patch by about 1.5 cm RMS; a RANSAC plane that caught the foot of a target face
+/// (a small ground patch beside a face, seen by a sensor passing close) spreads its "ground" by
+/// 3-9 cm and put a sensor's ground 2-7 cm too high.
+const GROUND_VIEW_MAX_RMS_M: f64 = 0.02;
+
+/// Clears the ground of the views whose ground does not lie on the joint ground fit (common
+/// slope, one height per sensor), [`GROUND_VIEW_MAX_RMS_M`], two passes; then the ground of
+/// sensors left with fewer than [`MIN_GROUND_VIEWS`] views. `sensors[j]` is the sensor of
+/// `grounds[j]`. Returns the number of views whose ground was cleared.
+pub(crate) fn reject_inconsistent_ground(
+    sensors: &[usize],
+    grounds: &mut [Vec<Vector3<f64>>],
+    n_sensors: usize,
+) -> usize {
+    let mut cleared = 0;
+    for _ in 0..2 {
+        // The sensor with the most ground points holds the baseline (heights are relative).
+        let mut pts_per = vec![0usize; n_sensors];
+        for (s, g) in sensors.iter().zip(grounds.iter()) {
+            if *s < n_sensors && g.len() >= MIN_GROUND_POINTS {
+                pts_per[*s] += g.len();
+            }
+        }
+        let Some(reference) = (0..n_sensors).max_by_key(|&s| pts_per[s]) else { break };
+        let Some((plane, offsets)) = joint_ground_by(sensors, grounds, n_sensors, reference, 0.0) else { break };
+        let limit = GROUND_VIEW_MAX_RMS_M.max(3.0 * plane.sigma);
+        let mut changed = false;
+        for (s, g) in sensors.iter().zip(grounds.iter_mut()) {
+            if g.len() < MIN_GROUND_POINTS {
+                continue;
+            }
+            let Some(Some((off, _))) = offsets.get(*s) else { continue };
+            let ms = g.iter().map(|p| (plane.height(p) - off).powi(2)).sum::<f64>() / g.len() as f64;
+            if ms.sqrt() > limit {
+                g.clear();
+                cleared += 1;
+                changed = true;
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    let per = ground_views_per_sensor(sensors, grounds, n_sensors);
+    for (s, g) in sensors.iter().zip(grounds.iter_mut()) {
+        if !g.is_empty() && per.get(*s).copied().unwrap_or(0) < MIN_GROUND_VIEWS {
+            g.clear();
+            cleared += 1;
+        }
+    }
+    cleared
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    /// A 1.5 m x 1 m ground patch at height `z0`, tilted by `tilt_rad` about x, with `sd` noise.
+    fn patch(rng: &mut ChaCha8Rng, z0: f64, tilt_rad: f64, sd: f64) -> Vec<Vector3<f64>> {
+        let nz = Normal::new(0.0, sd).unwrap();
+        (0..300)
+            .map(|i| {
+                let x = (i % 30) as f64 * 0.05;
+                let y = (i / 30) as f64 * 0.1;
+                Vector3::new(x, y, z0 + y * tilt_rad.tan() + nz.sample(rng))
+            })
+            .collect()
+    }
+
+    /// A view whose "ground" is a plane tilted 10 degrees through the foot of a target face is
+    /// cleared; true ground (with per-sensor heights and a 1 degree sensor tilt, as the prior
+    /// errors leave it) stays; a sensor with ground in only two views loses it.
+    #[test]
+    fn inconsistent_ground_views_are_cleared() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let mut sensors = Vec::new();
+        let mut grounds = Vec::new();
+        for j in 0..6 {
+            sensors.push(0);
+            // 5 mm noise: the ground roughness + range noise of a road seen at grazing angles.
+            grounds.push(if j == 3 {
+                patch(&mut rng, 0.0, 10f64.to_radians(), 0.005)
+            } else {
+                patch(&mut rng, 0.0, 0.0, 0.005)
+            });
+        }
+        for _ in 0..6 {
+            sensors.push(1);
+            grounds.push(patch(&mut rng, 0.08, 1f64.to_radians(), 0.005));
+        }
+        for _ in 0..2 {
+            sensors.push(2);
+            grounds.push(patch(&mut rng, 0.0, 0.0, 0.005));
+        }
+        let cleared = reject_inconsistent_ground(&sensors, &mut grounds, 3);
+        assert_eq!(cleared, 3, "the tilted view and sensor 2's two views");
+        assert!(grounds[3].is_empty());
+        for (j, g) in grounds.iter().enumerate() {
+            if j != 3 && sensors[j] != 2 {
+                assert_eq!(g.len(), 300, "view {j} kept");
+            } else {
+                assert!(g.is_empty(), "view {j} cleared");
+            }
+        }
+    }
 }

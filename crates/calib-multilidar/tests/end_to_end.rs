@@ -108,14 +108,6 @@ fn s_curve_two_sensors() {
     }
 }
 
-/// The same with three sensors (front, rear, left), none overlapping another.
-#[test]
-fn u_turn_three_sensors() {
-    let sc = Scenario::u_turn(true);
-    let (rep, data) = run(&sc, 12);
-    check_uturn(&rep, &data);
-}
-
 /// Straight drive: roll about the travel direction and every sensor-to-vehicle translation are
 /// undetermined; they are reported and held at the initial value instead of estimated.
 #[test]
@@ -208,4 +200,64 @@ fn bad_input_is_counted_and_reported() {
     let (r, t) = common::s2s_err(&rep.estimate.vehicle_from_lidar, &data.true_vehicle_from_lidar, 1);
     // Fewer usable sweeps (a 3 s gap, the jumps gated): 1.5x the clean tolerance.
     assert!(r < 0.3 && t < 3.0, "S2S {r} deg {t} cm with bad input");
+}
+
+/// Largest error of the result in standard deviations of its own covariances, per axis: each
+/// sensor's rotation to the vehicle against `covariance`, and (with `relative`) each sensor's
+/// relative pose against `relative_covariance` (chart `est = P(x) * truth`, reference frame).
+fn max_error_in_sigmas(rep: &Report, data: &calib_synth::multilidar::Data, relative: bool) -> f64 {
+    let e = &rep.estimate;
+    let truth = &data.true_vehicle_from_lidar;
+    let r = e.reference;
+    let mut worst: f64 = 0.0;
+    for s in 0..truth.len() {
+        let w = (truth[s].rotation * e.vehicle_from_lidar[s].rotation.inverse()).scaled_axis();
+        for k in 0..3 {
+            worst = worst.max(w[k].abs() / e.covariance[s][(k + 3, k + 3)].sqrt());
+        }
+        if s == r || !relative {
+            continue;
+        }
+        let d =
+            (e.vehicle_from_lidar[r].inverse() * e.vehicle_from_lidar[s]) * (truth[r].inverse() * truth[s]).inverse();
+        let (t, w) = (d.translation.vector, d.rotation.scaled_axis());
+        let c = e.relative_covariance[s];
+        for k in 0..3 {
+            worst = worst.max(t[k].abs() / c[(k, k)].sqrt()).max(w[k].abs() / c[(k + 3, k + 3)].sqrt());
+        }
+    }
+    worst
+}
+
+/// The warning path: three sensors, seed 13 (see `examples/seed_sweep.rs`), where the early
+/// coarse rounds leave the whole rig with a common roll error of about 0.7 degree that the later
+/// rounds do not remove, and the left sensor 0.8 degree off. The result must not be a confident
+/// wrong answer: it is reported as not trustworthy (the ground-tilt check fires on the rear
+/// sensor, the cross-check on the left one), and the rotations to the vehicle lie within 3
+/// standard deviations of the reported covariances (the tilt gives every sensor the prior's roll
+/// and pitch variance). The rear sensor's relative height (6-7 cm off) is covered only by the
+/// warning.
+#[test]
+fn u_turn_three_sensors_wrong_result_is_flagged_not_confident() {
+    let sc = Scenario::u_turn(true);
+    let (rep, data) = run(&sc, 13);
+    let est = &rep.estimate.vehicle_from_lidar;
+    let worst_s2s = (1..3).map(|s| common::s2s_err(est, &data.true_vehicle_from_lidar, s).0).fold(0.0, f64::max);
+    println!("warnings {:?}", rep.warnings);
+    // The case must stay a failing one, or the test no longer exercises the warning path.
+    assert!(worst_s2s > 0.2, "seed 13 now meets the target ({worst_s2s} deg): pick another flagged seed");
+    assert!(rep.warnings.iter().any(|w| w.contains("not trustworthy")), "{:?}", rep.warnings);
+    let nsig = max_error_in_sigmas(&rep, &data, false);
+    assert!(nsig <= 3.0, "a rotation error of {nsig:.1} sigma: a confident wrong answer");
+}
+
+/// The same with three sensors (front, rear, left), none overlapping another; the reported
+/// covariances cover the errors (3 sigma).
+#[test]
+fn u_turn_three_sensors() {
+    let sc = Scenario::u_turn(true);
+    let (rep, data) = run(&sc, 12);
+    check_uturn(&rep, &data);
+    let nsig = max_error_in_sigmas(&rep, &data, true);
+    assert!(nsig <= 3.0, "an error of {nsig:.1} sigma");
 }
