@@ -11,7 +11,8 @@
 //! `[rho; phi]`, translation first), [`robust`] (Huber / Cauchy / Tukey for IRLS), [`lm`] (dense
 //! Levenberg-Marquardt on manifolds), [`stats`], [`geodesic`] (icosphere coverage masks),
 //! `testing` (feature `testing`: numeric-Jacobian checker), [`hash`] (a fast hasher for integer
-//! grid keys), [`geometry`] (Kabsch alignment, algebraic sphere fit), and `camera`.
+//! grid keys), [`geometry`] (Kabsch alignment, algebraic sphere fit), [`kdtree`] (a static 3-D
+//! kd-tree), and `camera`.
 #![deny(missing_docs)]
 
 pub mod camera;
@@ -19,6 +20,7 @@ mod error;
 pub mod geodesic;
 pub mod geometry;
 pub mod hash;
+pub mod kdtree;
 pub mod lm;
 pub mod robust;
 pub mod se3;

@@ -17,6 +17,7 @@
 
 use crate::extract::{ExtractConfig, Plane, fit_ground};
 use crate::mathx::{iso_from_vec, local_plane, sym_eigen_sorted};
+use calib_core::kdtree::KdTree;
 use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -210,112 +211,6 @@ pub struct DirectResult {
     pub passes: Vec<Vec<PassTrace>>,
 }
 
-/// Points per kd-tree leaf.
-const LEAF: usize = 8;
-
-/// A static kd-tree (implicit, median splits on the widest axis); queries allocate nothing.
-struct KdTree {
-    pts: Vec<Vector3<f64>>,
-    ids: Vec<u32>,
-    axis: Vec<u8>,
-}
-
-fn kd_build(items: &mut [(Vector3<f64>, u32)], axis: &mut [u8]) {
-    let n = items.len();
-    if n <= LEAF {
-        return;
-    }
-    let (mut lo, mut hi) = (items[0].0, items[0].0);
-    for (p, _) in items.iter() {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    let ax = (hi - lo).imax();
-    let mid = n / 2;
-    items.select_nth_unstable_by(mid, |a, b| a.0[ax].total_cmp(&b.0[ax]));
-    axis[mid] = ax as u8;
-    let (il, ir) = items.split_at_mut(mid);
-    let (al, ar) = axis.split_at_mut(mid);
-    kd_build(il, al);
-    kd_build(&mut ir[1..], &mut ar[1..]);
-}
-
-impl KdTree {
-    fn new(pts: &[Vector3<f64>]) -> Self {
-        let mut items: Vec<(Vector3<f64>, u32)> = pts.iter().enumerate().map(|(i, p)| (*p, i as u32)).collect();
-        let mut axis = vec![0u8; items.len()];
-        kd_build(&mut items, &mut axis);
-        Self { pts: items.iter().map(|x| x.0).collect(), ids: items.iter().map(|x| x.1).collect(), axis }
-    }
-
-    /// Nearest point within `sqrt(max_d2)`: (tree position, squared distance).
-    fn nearest(&self, q: &Vector3<f64>, max_d2: f64) -> Option<(usize, f64)> {
-        let mut best = (usize::MAX, max_d2);
-        self.nn(q, 0, self.pts.len(), &mut best);
-        (best.0 != usize::MAX).then_some(best)
-    }
-
-    fn nn(&self, q: &Vector3<f64>, lo: usize, hi: usize, best: &mut (usize, f64)) {
-        if hi - lo <= LEAF {
-            for i in lo..hi {
-                let d = (self.pts[i] - q).norm_squared();
-                if d < best.1 {
-                    *best = (i, d);
-                }
-            }
-            return;
-        }
-        let mid = lo + (hi - lo) / 2;
-        let p = &self.pts[mid];
-        let d = (p - q).norm_squared();
-        if d < best.1 {
-            *best = (mid, d);
-        }
-        let ax = self.axis[mid] as usize;
-        let diff = q[ax] - p[ax];
-        let (first, second) = if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
-        self.nn(q, first.0, first.1, best);
-        if diff * diff < best.1 {
-            self.nn(q, second.0, second.1, best);
-        }
-    }
-
-    /// The `k` nearest points (tree positions, squared distances ascending) into `out`.
-    fn knn(&self, q: &Vector3<f64>, k: usize, out: &mut Vec<(f64, usize)>) {
-        out.clear();
-        if k > 0 {
-            self.knn_rec(q, k, 0, self.pts.len(), out);
-        }
-    }
-
-    fn knn_push(out: &mut Vec<(f64, usize)>, k: usize, d: f64, i: usize) {
-        if out.len() < k || d < out[k - 1].0 {
-            let pos = out.partition_point(|e| e.0 <= d);
-            out.insert(pos, (d, i));
-            out.truncate(k);
-        }
-    }
-
-    fn knn_rec(&self, q: &Vector3<f64>, k: usize, lo: usize, hi: usize, out: &mut Vec<(f64, usize)>) {
-        if hi - lo <= LEAF {
-            for i in lo..hi {
-                Self::knn_push(out, k, (self.pts[i] - q).norm_squared(), i);
-            }
-            return;
-        }
-        let mid = lo + (hi - lo) / 2;
-        let p = &self.pts[mid];
-        Self::knn_push(out, k, (p - q).norm_squared(), mid);
-        let ax = self.axis[mid] as usize;
-        let diff = q[ax] - p[ax];
-        let (first, second) = if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
-        self.knn_rec(q, k, first.0, first.1, out);
-        if out.len() < k || diff * diff < out[k - 1].0 {
-            self.knn_rec(q, k, second.0, second.1, out);
-        }
-    }
-}
-
 /// Voxel-grid downsampling (centroid per occupied voxel), by sorting keys: deterministic.
 fn downsample(pts: &[Vector3<f64>], cell: f64) -> Vec<Vector3<f64>> {
     let key =
@@ -353,14 +248,14 @@ fn occupied_cells(pts: &[Vector3<f64>], cell: f64) -> usize {
 /// position `j` from its `k` neighbours; `None` where the neighbourhood is not planar enough.
 fn normal_at(tree: &KdTree, j: usize, cfg: &DirectConfig, nb: &mut Vec<(f64, usize)>) -> Option<(Vector3<f64>, f64)> {
     let k = cfg.normal_neighbours.max(3);
-    tree.knn(&tree.pts[j], k, nb);
+    tree.knn(tree.point(j), k, nb);
     if nb.len() < k.min(5) {
         return None;
     }
-    let c = nb.iter().map(|&(_, i)| tree.pts[i]).sum::<Vector3<f64>>() / nb.len() as f64;
+    let c = nb.iter().map(|&(_, i)| tree.point(i)).sum::<Vector3<f64>>() / nb.len() as f64;
     let mut m = Matrix3::zeros();
     for &(_, i) in nb.iter() {
-        let d = tree.pts[i] - c;
+        let d = tree.point(i) - c;
         m += d * d.transpose();
     }
     let (ev, vecs) = sym_eigen_sorted(&(m / nb.len() as f64));
@@ -388,7 +283,7 @@ impl Surface {
     fn new(clouds: &[&[Vector3<f64>]], voxel: f64) -> Self {
         let all: Vec<Vector3<f64>> = clouds.iter().flat_map(|c| c.iter().copied()).collect();
         let tree = KdTree::new(&downsample(&all, voxel));
-        let n = tree.pts.len();
+        let n = tree.len();
         Self { tree, normal: vec![None; n], scratch: Vec::new() }
     }
 
@@ -408,7 +303,7 @@ impl Surface {
                 n
             }
         }?;
-        Some((self.tree.pts[j], n.0, if cfg.planarity_weight { n.1 } else { 1.0 }))
+        Some((*self.tree.point(j), n.0, if cfg.planarity_weight { n.1 } else { 1.0 }))
     }
 }
 
@@ -425,8 +320,8 @@ fn source(cloud: &[Vector3<f64>], voxel: f64, cfg: &DirectConfig) -> Source {
         let tree = KdTree::new(&pts);
         let mut nb = Vec::new();
         let mut out = vec![None; pts.len()];
-        for j in 0..tree.pts.len() {
-            out[tree.ids[j] as usize] = normal_at(&tree, j, cfg, &mut nb).map(|x| x.0);
+        for j in 0..tree.len() {
+            out[tree.id(j)] = normal_at(&tree, j, cfg, &mut nb).map(|x| x.0);
         }
         out
     } else {
@@ -786,32 +681,5 @@ mod tests {
         assert_eq!(r.after[2].count, 0);
         let (dr, dt) = err(&r.vehicle_from_lidar[1], &truth[1]);
         assert!(dr < 0.05 && dt < 0.01, "sensor 1: {dr:.4} deg {:.2} cm", dt * 100.0);
-    }
-
-    #[test]
-    fn kd_tree_matches_brute_force() {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let pts: Vec<Vector3<f64>> = (0..2000)
-            .map(|_| {
-                Vector3::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0), rng.random_range(-1.0..1.0))
-            })
-            .collect();
-        let tree = KdTree::new(&pts);
-        let mut nb = Vec::new();
-        for _ in 0..200 {
-            let q = Vector3::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0), rng.random_range(-2.0..2.0));
-            let mut d: Vec<f64> = pts.iter().map(|p| (p - q).norm_squared()).collect();
-            d.sort_by(f64::total_cmp);
-            let near = tree.nearest(&q, 1.0);
-            match near {
-                Some((j, dj)) => {
-                    assert!((dj - d[0]).abs() < 1e-12 && (tree.pts[j] - q).norm_squared() == dj);
-                }
-                None => assert!(d[0] >= 1.0),
-            }
-            tree.knn(&q, 7, &mut nb);
-            let got: Vec<f64> = nb.iter().map(|x| x.0).collect();
-            assert_eq!(got, d[..7].to_vec());
-        }
     }
 }

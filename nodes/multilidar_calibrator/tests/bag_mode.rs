@@ -198,18 +198,5 @@ fn opencalib_scenes_agree() {
 
 /// Copies scene `k` (the k-th message of every topic) of the OpenCalib bag into its own bag.
 fn write_scene(src: &Path, dst: &Path, k: usize) {
-    use calib_bag::{BagReader, BagWriter, Qos, ReadOptions, WriteOptions};
-    let mut r = BagReader::open(src, ReadOptions::default()).unwrap();
-    let mut w = BagWriter::create(dst, WriteOptions::default()).unwrap();
-    let mut seen = std::collections::BTreeMap::<String, usize>::new();
-    while let Some(m) = r.next() {
-        let m = m.unwrap();
-        let n = seen.entry(m.channel.topic.clone()).or_default();
-        if *n == k {
-            w.add_topic(&m.channel.topic, &m.channel.type_name, Qos::SENSOR).unwrap();
-            w.write_raw(&m.channel.topic, m.log_time, m.publish_time, m.data).unwrap();
-        }
-        *n += 1;
-    }
-    w.finish().unwrap();
+    calib_bag::copy_messages(src, dst, |_, i| i == k).unwrap();
 }
