@@ -385,19 +385,6 @@ fn thin(pts: &[Vector3<f64>], cap: usize) -> Vec<Vector3<f64>> {
     pts.iter().step_by(pts.len().div_ceil(cap.max(1)).max(1)).copied().collect()
 }
 
-/// Jacobian of the left perturbation `[t, rotation vector]` (as [`crate::mathx`]'s
-/// `iso_from_vec`) under conjugation: `a * P(x) * b = P(J x) * a * b` for `b = a^-1 *` anything,
-/// `J = [[R, [t]x R], [0, R]]` with `a = (R, t)`.
-fn adjoint(a: &Isometry3<f64>) -> Matrix6<f64> {
-    let r = a.rotation.to_rotation_matrix().into_inner();
-    let tx = a.translation.vector.cross_matrix();
-    let mut j = Matrix6::zeros();
-    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
-    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&(tx * r));
-    j.fixed_view_mut::<3, 3>(3, 3).copy_from(&r);
-    j
-}
-
 /// Clears the ground of the views whose ground is not credible ([`reject_inconsistent_ground`]).
 fn clean_ground(per_sensor: &mut [Vec<PosedTarget>]) {
     let n = per_sensor.len();
@@ -954,7 +941,6 @@ impl Calibrator {
         let n = self.cfg.initial_vehicle_from_lidar.len();
         let (init, meas) = self.motion_measurements()?;
         let traj = ukf::filter_and_smooth(&init, &meas, N_SRC, &self.cfg.ukf)?;
-
         let mut usage = Usage {
             views_per_sensor: vec![0; n],
             no_pose: vec![0; n],
@@ -1098,7 +1084,6 @@ impl Calibrator {
                     }
                     let (corr, covs) =
                         refine_relative(&sv, n, reference, &reg_cfg, self.cfg.relative_refine_iterations);
-
                     refine_cov = covs;
                     for (s, k) in corr.iter().enumerate() {
                         current[s] = k * current[s];
@@ -1144,7 +1129,6 @@ impl Calibrator {
                 return Err(Error::TooFewTargetSweeps { min: min_views, got: active });
             }
             let reg = register(&views, None, &reg_cfg)?;
-
             let rms: Vec<f64> = reg.view_rms_m.iter().copied().filter(|v| v.is_finite()).collect();
             let med = crate::mathx::median(&rms);
             let mut inputs = Vec::new();
@@ -1172,7 +1156,6 @@ impl Calibrator {
                 solve_cfg.solve_relative = false;
             }
             let out = solve_two_stage(&inputs, &current, &corners, prior_std, &solve_cfg)?;
-
             if refine_now && is_last {
                 // Cross-check of the sensor-level refinement (which set the sensor-to-sensor
                 // errors of this round) against the per-view registration of this round: the
@@ -1184,7 +1167,6 @@ impl Calibrator {
                 // reference with a large common roll error smearing its own surface model).
                 // The disagreement joins the covariance, and a large one is reported.
                 let free = solve_two_stage(&inputs, &current, &corners, prior_std, &self.cfg.solve)?;
-
                 cross_check = cross_check_relative(&out, &free);
                 cross_check_common = (free.reference == out.reference).then(|| {
                     let r = out.reference;
@@ -1289,7 +1271,9 @@ impl Calibrator {
         // The relative poses come from the refinement: its (cluster-robust) covariance joins
         // both covariances, the relative one turned into the reference frame.
         let tr_inv = out.vehicle_from_lidar[out.reference].inverse();
-        let ad = adjoint(&tr_inv);
+        // To first order `iso_from_vec` is the SE(3) exponential in the same `[rho; phi]`
+        // order, so the left perturbation transforms with the SE(3) adjoint.
+        let ad = calib_core::se3::adjoint(&tr_inv);
         for (s, c) in refine_cov.iter().enumerate() {
             let Some(c) = c else { continue };
             if s == out.reference || !out.active.get(s).copied().unwrap_or(false) {
