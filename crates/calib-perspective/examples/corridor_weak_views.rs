@@ -1,0 +1,74 @@
+//! Weak single views: rendered corridor views at any yaw (the rendered tests and bags keep the
+//! corridor within +-43 degrees of its axis), classical extraction and a one-view solve, with
+//! every frame's focal length, gravity error and reported standard deviations. Views that look
+//! at a side wall show few segments and often only two Manhattan axes; the study lists the
+//! frames whose gravity is off by more than 1 degree, with what the extractor and the solver
+//! claimed about them (a `None` std is the solver's "not observable").
+//!
+//! `cargo run --release -p calib-perspective --example corridor_weak_views -- [scenes] [max_pitch_deg]`
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)] // study binary
+use calib_core::camera::{Camera, Pinhole, up_from_roll_pitch};
+use calib_perspective::classical::{ClassicalConfig, GrayImage, extract_fields};
+use calib_perspective::{Calibrator, Config};
+use calib_synth::perspective::{RenderSettings, SceneKind, build_scene, camera_from_world, render_scene};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    let scenes: u64 = a.get(1).map_or(20, |s| s.parse().unwrap());
+    let max_pitch: f64 = a.get(2).map_or(25.0, |s| s.parse().unwrap());
+    let f = 240.0 / 30f64.to_radians().tan();
+    let cam: Camera = Pinhole { fx: f, fy: f, cx: 319.5, cy: 239.5 }.into();
+    let (mut off, mut off_confident, mut frames) = (0, 0, 0);
+    for seed in 0..scenes {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let scene = build_scene(SceneKind::Corridor, &mut rng);
+        for _ in 0..4 {
+            let (p, _) = scene.random_viewpoint(&mut rng);
+            let yaw = rng.random_range(-1.55f64..1.55);
+            let roll = rng.random_range(-15f64..15.0).to_radians();
+            let pitch = rng.random_range(-max_pitch..max_pitch).to_radians();
+            let r = camera_from_world(roll, pitch, yaw);
+            let img = render_scene(&scene, &cam, &r, &p, &RenderSettings::default(), &mut rng);
+            let img = GrayImage::from_u8(640, 480, &img).unwrap();
+            let truth = up_from_roll_pitch(roll, pitch);
+            let Ok(o) = extract_fields(&img, &ClassicalConfig::default(), &mut ChaCha8Rng::seed_from_u64(7)) else {
+                continue;
+            };
+            let Some(u) = o.up_in_camera else { continue };
+            frames += 1;
+            let g = u.dot(&truth).clamp(-1.0, 1.0).acos().to_degrees();
+            let mut cal = Calibrator::new(Config::default()).unwrap();
+            cal.push(&o.observation).unwrap();
+            let (gs, std_deg) = match cal.solve() {
+                Ok(rep) => (
+                    rep.estimate.views[0].up_in_camera.dot(&truth).clamp(-1.0, 1.0).acos().to_degrees(),
+                    rep.uncertainty.as_ref().map(|s| s.views[0].gravity_rad.to_degrees()),
+                ),
+                Err(_) => (f64::NAN, None),
+            };
+            if g > 1.0 {
+                off += 1;
+                if std_deg.is_some_and(|s| g > 3.0 * s) {
+                    off_confident += 1;
+                }
+                println!(
+                    "scene {seed} yaw {:6.1} roll {:5.1} pitch {:5.1}: {} segments, per axis {:?}, f {:7.1} px ({:+.1} %, rel sigma {:.3}, own {}), rms {:.2} px; gravity error extractor {g:.2} deg, solver {gs:.2} deg, solver std {}",
+                    yaw.to_degrees(),
+                    roll.to_degrees(),
+                    pitch.to_degrees(),
+                    o.segments.len(),
+                    o.axis_segments,
+                    o.focal_px.unwrap_or(f64::NAN),
+                    (o.focal_px.unwrap_or(f64::NAN) / f - 1.0) * 100.0,
+                    o.focal_rel_sigma,
+                    o.focal_from_frame,
+                    o.rms_px,
+                    std_deg.map_or("none (not observable)".to_string(), |s| format!("{s:.2} deg")),
+                );
+            }
+        }
+    }
+    println!("{off} of {frames} frames off by more than 1 degree, {off_confident} of them beyond 3 reported sigma");
+}
