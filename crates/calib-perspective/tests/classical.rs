@@ -164,3 +164,40 @@ fn one_line_family_gives_an_up_field_without_focal() {
     let rep = cal.solve().unwrap();
     assert!(rep.estimate.focal_px.is_none(), "{:?}", rep.observability);
 }
+
+/// The stripes of a small tilted poster in a corridor side-wall view (scene 3 of
+/// `examples/corridor_weak_views`, the same views drawn the same way) are a texture, not a
+/// direction of the scene: taken with the vertical as a Manhattan pair they gave f +256 % with a
+/// reported 2.6 % and gravity 21 degrees off with a reported 1.4. Every view of that scene must
+/// now be right within 1 degree, or unsure (no answer, or an error within 3 reported sigma).
+#[test]
+fn a_striped_poster_is_not_taken_for_scene_structure() {
+    use calib_synth::perspective::{RenderSettings, SceneKind, build_scene, render_scene};
+    use rand::Rng;
+    let f = 240.0 / 30f64.to_radians().tan();
+    let cam: Camera = Pinhole { fx: f, fy: f, cx: 319.5, cy: 239.5 }.into();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let scene = build_scene(SceneKind::Corridor, &mut rng);
+    let mut checked = 0;
+    for v in 0..4 {
+        let (p, _) = scene.random_viewpoint(&mut rng);
+        let yaw = rng.random_range(-1.55f64..1.55);
+        let roll = rng.random_range(-15f64..15.0).to_radians();
+        let pitch = rng.random_range(-25f64..25.0).to_radians();
+        let r = camera_from_world(roll, pitch, yaw);
+        let img = render_scene(&scene, &cam, &r, &p, &RenderSettings::default(), &mut rng);
+        let img = GrayImage::from_u8(640, 480, &img).unwrap();
+        let Ok(o) = extract_fields(&img, &ClassicalConfig::default(), &mut ChaCha8Rng::seed_from_u64(7)) else {
+            continue;
+        };
+        let Some(u) = o.up_in_camera else { continue };
+        let g = gravity_error_deg(&u, roll.to_degrees(), pitch.to_degrees());
+        let mut cal = Calibrator::new(Config::default()).unwrap();
+        cal.push(&o.observation).unwrap();
+        let std = cal.solve().ok().and_then(|r| r.uncertainty.map(|s| s.views[0].gravity_rad.to_degrees()));
+        eprintln!("view {v}: yaw {:.1} deg, gravity error {g:.2} deg, std {std:?}", yaw.to_degrees());
+        assert!(g < 1.0 || std.is_none_or(|s| g < 3.0 * s), "view {v}: {g} deg off, reported std {std:?}");
+        checked += 1;
+    }
+    assert!(checked >= 2, "only {checked} views gave an answer");
+}

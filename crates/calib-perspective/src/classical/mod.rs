@@ -372,6 +372,8 @@ fn manhattan_hypothesis(
             .map(|i| lens[i])
             .sum()
     };
+    // Texture families (see [`is_texture`]) take no part in a Manhattan frame.
+    let vps: Vec<&Vp> = vps.iter().filter(|vp| !is_texture(segs, vp, scale)).collect();
     let mut best: Option<(Frame, bool, f64)> = None;
     for i in 0..vps.len() {
         for j in (i + 1)..vps.len() {
@@ -395,7 +397,7 @@ fn manhattan_hypothesis(
             }
             let db = (db - da * da.dot(&db)).normalize();
             let dc = da.cross(&db);
-            let score = vps[i].length + vps[j].length + support_of(&dc, fs, &[&vps[i], &vps[j]]);
+            let score = vps[i].length + vps[j].length + support_of(&dc, fs, &[vps[i], vps[j]]);
             // Frames with the focal from this frame's lines win over hint-only frames.
             let score = if own { score } else { score * 0.5 };
             if best.as_ref().is_none_or(|b| score > b.2) {
@@ -414,6 +416,30 @@ fn manhattan_hypothesis(
         best = Some((Frame { r: Matrix3::from_columns(&[da, db, da.cross(&db)]), f: fk }, false, vp.length));
     }
     best.map(|(fr, own, _)| (fr, own))
+}
+
+/// Smallest RMS spread of a vanishing point's segment end points about their centroid, as a
+/// fraction of the larger image side, for the family to count as scene structure.
+const MIN_VP_SPREAD: f64 = 0.1;
+
+/// Whether a vanishing point's segments all lie in one small patch (the stripes of one poster,
+/// the slats of one blind): a texture, not a direction of the scene's structure. Such a family
+/// is often along no Manhattan axis; taken for one it gives a precise but wrong frame (rendered
+/// corridor side-wall views: the stripes of a small tilted poster taken for the vertical, 20
+/// degrees off with a reported 1.2; paired with the vertical, f +256 % with a reported 2.6 %).
+fn is_texture(segs: &[Segment], vp: &Vp, scale: f64) -> bool {
+    endpoint_spread(segs, &vp.inliers) < MIN_VP_SPREAD * scale
+}
+
+/// RMS distance of the end points of `segs[idx]` from their centroid, pixels.
+fn endpoint_spread(segs: &[Segment], idx: &[usize]) -> f64 {
+    if idx.is_empty() {
+        return 0.0;
+    }
+    let pts = idx.iter().flat_map(|&i| [segs[i].p0, segs[i].p1]);
+    let n = 2.0 * idx.len() as f64;
+    let mean = pts.clone().fold(Vector2::zeros(), |a, p| a + p) / n;
+    (pts.map(|p| (p - mean).norm_squared()).sum::<f64>() / n).sqrt()
 }
 
 /// Undistorted pixel (pinhole-equivalent at focal `f`) of a distorted pixel.
@@ -1063,7 +1089,8 @@ fn up_only(
         a.get(a.len() / 2).copied().unwrap_or(f64::INFINITY)
     };
     let total: f64 = segs.iter().map(Segment::length).sum();
-    let best = vps.iter().min_by(|a, b| verticality(a).total_cmp(&verticality(b)));
+    let best =
+        vps.iter().filter(|vp| !is_texture(segs, vp, scale)).min_by(|a, b| verticality(a).total_cmp(&verticality(b)));
     let frac = best.map_or(0.0, |b| b.length / total.max(1e-300));
     let Some(vp) = best.filter(|b| verticality(b) < 30f64.to_radians()) else {
         return Err(Error::NoVerticalVanishingPoint {
