@@ -81,6 +81,40 @@ pub(crate) const BROWN_NEWTON_ITERATIONS: usize = 8;
 /// the up direction is undefined at the images of zenith and nadir.
 const MIN_UP_NORM: f64 = 1e-6;
 
+/// The UCM's unit bearing `b` of the normalised point `(x, y)` (pixel offset over f) with
+/// parameter ξ, and the quantities its derivatives need; `None` outside the model's domain.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct UcmBearing {
+    pub b: [f64; 3],
+    r2: f64,
+    s: f64,
+    fac: f64,
+}
+
+impl UcmBearing {
+    #[inline(always)]
+    pub(crate) fn new(x: f64, y: f64, xi: f64) -> Option<Self> {
+        let r2 = x * x + y * y;
+        let arg = 1.0 + (1.0 - xi * xi) * r2;
+        if arg <= 1e-12 {
+            return None;
+        }
+        let s = arg.sqrt();
+        let fac = (xi + s) / (1.0 + r2);
+        Some(Self { b: [fac * x, fac * y, fac - xi], r2, s, fac })
+    }
+
+    /// `db/dℓ` (ℓ = ln f, which scales `(x, y)` by `e^{−ℓ}`) and `db/dξ`.
+    #[inline(always)]
+    pub(crate) fn derivatives(&self, x: f64, y: f64, xi: f64) -> [[f64; 3]; 2] {
+        let Self { r2, s, fac, .. } = *self;
+        let dfac_dr2 = ((1.0 - xi * xi) / (2.0 * s) - fac) / (1.0 + r2);
+        let gl = -(fac + 2.0 * r2 * dfac_dr2);
+        let dfac_dxi = (1.0 - xi * r2 / s) / (1.0 + r2);
+        [[gl * x, gl * y, -2.0 * r2 * dfac_dr2], [dfac_dxi * x, dfac_dxi * y, dfac_dxi - 1.0]]
+    }
+}
+
 #[inline]
 fn dot3(a: &[f64; 3], b: &Vector3<f64>) -> f64 {
     a[0] * b.x + a[1] * b.y + a[2] * b.z
@@ -210,14 +244,8 @@ pub(crate) fn eval_pixel(model: FieldModel, x: f64, y: f64, k: f64, fr: &UpFrame
         }
         FieldModel::Ucm => {
             let xi = k;
-            let r2 = x * x + y * y;
-            let arg = 1.0 + (1.0 - xi * xi) * r2;
-            if arg <= 1e-12 {
-                return None;
-            }
-            let s = arg.sqrt();
-            let fac = (xi + s) / (1.0 + r2);
-            let b = [fac * x, fac * y, fac - xi];
+            let ub = UcmBearing::new(x, y, xi)?;
+            let b = ub.b;
             let bu = dot3(&b, u);
             out.sin_lat = bu;
             let den = xi + b[2];
@@ -236,11 +264,7 @@ pub(crate) fn eval_pixel(model: FieldModel, x: f64, y: f64, k: f64, fr: &UpFrame
                     }
                     out.j_lat[c] = b[0] * bc[0] + b[1] * bc[1] + b[2] * bc[2];
                 }
-                let dfac_dr2 = ((1.0 - xi * xi) / (2.0 * s) - fac) / (1.0 + r2);
-                let gl = -(fac + 2.0 * r2 * dfac_dr2);
-                let db_dl = [gl * x, gl * y, -2.0 * r2 * dfac_dr2];
-                let dfac_dxi = (1.0 - xi * r2 / s) / (1.0 + r2);
-                let db_dxi = [dfac_dxi * x, dfac_dxi * y, dfac_dxi - 1.0];
+                let [db_dl, db_dxi] = ub.derivatives(x, y, xi);
                 for (idx, (db, dxi)) in [(db_dl, 0.0), (db_dxi, 1.0)].iter().enumerate() {
                     let dbu = dot3(db, u);
                     let de = dxi * bu + xi * dbu;

@@ -779,22 +779,26 @@ mod tests {
         }
     }
 
+    /// Every model with a distortion it supports, for the kernel equivalence tests.
+    const KERNEL_CASES: [(FieldCameraKind, FieldModel, f64); 4] = [
+        (FieldCameraKind::Pinhole, FieldModel::Pinhole, 0.0),
+        (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial, -0.1),
+        (FieldCameraKind::Division, FieldModel::Division, -0.2),
+        (FieldCameraKind::Ucm, FieldModel::Ucm, 0.5),
+    ];
+    /// Every loss, for the kernel equivalence tests.
+    const KERNEL_LOSSES: [RobustLoss; 3] =
+        [RobustLoss::Huber { k: 1.0 }, RobustLoss::Trivial, RobustLoss::Cauchy { c: 3.0 }];
+
     /// The specialised kernels give the generic kernel's sums up to rounding in ρ (the
     /// Huber ρ from the squared residual instead of the square of its root: ~1e-16
     /// relative); 1e-12 relative leaves room for that and nothing else.
     #[test]
     fn fast_kernels_match_the_generic_kernel() {
-        let cases = [
-            (FieldCameraKind::Pinhole, FieldModel::Pinhole, 0.0),
-            (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial, -0.1),
-            (FieldCameraKind::Division, FieldModel::Division, -0.2),
-            (FieldCameraKind::Ucm, FieldModel::Ucm, 0.5),
-        ];
-        let losses = [RobustLoss::Huber { k: 1.0 }, RobustLoss::Trivial, RobustLoss::Cauchy { c: 3.0 }];
         let mut compared = 0;
-        for (kind, model, k) in cases {
+        for (kind, model, k) in KERNEL_CASES {
             let vs = views(kind);
-            for loss in losses {
+            for loss in KERNEL_LOSSES {
                 for (use_up, use_lat) in [(true, true), (true, false), (false, true)] {
                     let st = settings(model, loss, use_up, use_lat);
                     for (i, v) in vs.iter().enumerate() {
@@ -832,18 +836,11 @@ mod tests {
     /// ~100 over the worst case and catches any formula error.
     #[test]
     fn grid_kernel_matches_the_generic_kernel() {
-        let cases = [
-            (FieldCameraKind::Pinhole, FieldModel::Pinhole, 0.0),
-            (FieldCameraKind::SimpleRadial, FieldModel::SimpleRadial, -0.1),
-            (FieldCameraKind::Division, FieldModel::Division, -0.2),
-            (FieldCameraKind::Ucm, FieldModel::Ucm, 0.5),
-        ];
-        let losses = [RobustLoss::Huber { k: 1.0 }, RobustLoss::Trivial, RobustLoss::Cauchy { c: 3.0 }];
         let mut compared = 0;
-        for (kind, model, k) in cases {
+        for (kind, model, k) in KERNEL_CASES {
             let vs = views(kind);
             assert!(vs.iter().all(|v| v.dense.is_some()));
-            for loss in losses {
+            for loss in KERNEL_LOSSES {
                 for (use_up, use_lat) in [(true, true), (true, false), (false, true)] {
                     let st = settings(model, loss, use_up, use_lat);
                     let ups: Vec<Vector3<f64>> =

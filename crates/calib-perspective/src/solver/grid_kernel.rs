@@ -21,7 +21,7 @@
 use super::FieldModel;
 use super::vmath::ln_1p;
 use crate::fields::Dense;
-use crate::model::UpFrame;
+use crate::model::{UcmBearing, UpFrame};
 
 /// Pixels per tile (tile buffers stay in L1/L2).
 pub(crate) const TILE: usize = 64;
@@ -194,14 +194,8 @@ fn lift(model: FieldModel, x: f64, y: f64, k: f64) -> Option<Lift> {
         FieldModel::Ucm => {
             // v = den u_xy − b_xy (ξ bᵀu + u_z), den = ξ + b_z.
             let xi = k;
-            let r2 = x * x + y * y;
-            let arg = 1.0 + (1.0 - xi * xi) * r2;
-            if arg <= 1e-12 {
-                return None;
-            }
-            let s = arg.sqrt();
-            let fac = (xi + s) / (1.0 + r2);
-            let b = [fac * x, fac * y, fac - xi];
+            let ub = UcmBearing::new(x, y, xi)?;
+            let b = ub.b;
             let den = xi + b[2];
             let mut out = Lift { b, ..Lift::default() };
             for row in 0..2 {
@@ -209,10 +203,7 @@ fn lift(model: FieldModel, x: f64, y: f64, k: f64) -> Option<Lift> {
                 out.m[row] =
                     [den * e[0] - b[row] * xi * b[0], den * e[1] - b[row] * xi * b[1], -b[row] * (xi * b[2] + 1.0)];
             }
-            let dfac_dr2 = ((1.0 - xi * xi) / (2.0 * s) - fac) / (1.0 + r2);
-            let gl = -(fac + 2.0 * r2 * dfac_dr2);
-            let dfac_dxi = (1.0 - xi * r2 / s) / (1.0 + r2);
-            out.db = [[gl * x, gl * y, -2.0 * r2 * dfac_dr2], [dfac_dxi * x, dfac_dxi * y, dfac_dxi - 1.0]];
+            out.db = ub.derivatives(x, y, xi);
             for t in 0..2 {
                 let dxi = if t == 1 { 1.0 } else { 0.0 };
                 let db = out.db[t];
