@@ -28,5 +28,12 @@ wait $PEER_PID; echo "PEER_EXIT $?"
 case ",$PEER," in *,tf_static,*)
   (cd "$HERE" && CYCLONEDDS_URI=file://$HERE/cyclone_localhost.xml timeout 40 "$PY" cyclone_tf_static.py 10);;
 esac
-kill -INT $NODE_PID; wait $NODE_PID; echo "NODE_EXIT $?"
+kill -INT $NODE_PID
+# The final solve is bounded; a node still running 150 s after SIGINT is hung: say so, with its
+# log, instead of leaving the caller's timeout to kill everything silently.
+for _ in $(seq 1500); do kill -0 $NODE_PID 2>/dev/null || break; sleep 0.1; done
+if kill -0 $NODE_PID 2>/dev/null; then
+  echo "NODE_HUNG: still running 150 s after SIGINT"; kill -KILL $NODE_PID
+fi
+wait $NODE_PID; echo "NODE_EXIT $?"
 grep -v "leave_multicast\|Cannot notify" "$OUT.node.log" | tail -25

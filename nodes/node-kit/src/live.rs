@@ -412,6 +412,11 @@ pub(crate) async fn run<C: Calibrator>(
     });
 
     let mut publishers: HashMap<String, Publisher<RawCdrBody>> = HashMap::new();
+    // Both signals are streams created once, before the loop: a signal that arrives while another
+    // branch's body runs (a publish, a service response) stays pending until the next poll. A
+    // `ctrl_c()` future created anew in each `select!` round loses such a signal, and with the
+    // handler installed the default action no longer ends the process: the node would hang.
+    let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
     let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     let mut tick = tokio::time::interval(cfg.progress_period);
     let started = Instant::now();
@@ -437,7 +442,7 @@ pub(crate) async fn run<C: Calibrator>(
                     log::warn!("~/solve response error: {e:?}");
                 }
             }
-            _ = tokio::signal::ctrl_c() => { log::info!("SIGINT: finishing"); break; }
+            _ = sigint.recv() => { log::info!("SIGINT: finishing"); break; }
             _ = sigterm.recv() => { log::info!("SIGTERM: finishing"); break; }
             Some(v) = pub_rx.recv() => publish_all(&mut node, &mut publishers, v).await,
             Some(c) = call_rx.recv() => start_call(&mut node, &dp, c, call_failures.clone()),
@@ -476,15 +481,29 @@ pub(crate) async fn run<C: Calibrator>(
             }
             break worker.await.map_err(|e| anyhow!("estimator thread: {e}"))??;
         }
-        tokio::time::sleep(Duration::from_millis(10)).await;
+        // A second signal while the final solve runs ends the process at once, as a ROS user
+        // expects of a second Ctrl-C. Files written so far are complete (every write is atomic);
+        // the final solve's are not written.
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_millis(10)) => {}
+            _ = sigint.recv() => second_signal("SIGINT"),
+            _ = sigterm.recv() => second_signal("SIGTERM"),
+        }
     };
     // Give reliable late samples a moment, then leave DDS cleanly (entities before the node).
     tokio::time::sleep(Duration::from_millis(200)).await;
     drop(publishers);
     node.stop_spinner();
-    let _ = spinner.await;
+    if tokio::time::timeout(Duration::from_secs(5), spinner).await.is_err() {
+        log::warn!("the DDS spinner did not stop within 5 s; leaving without it");
+    }
     drop(node);
     Ok(produced)
+}
+
+fn second_signal(which: &str) -> ! {
+    log::warn!("{which} again during the final solve: stopping now without its results");
+    std::process::exit(130)
 }
 
 /// Start a service call in its own task: wait (at most 10 s) until a server is discovered on the
