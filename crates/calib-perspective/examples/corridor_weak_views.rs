@@ -3,9 +3,12 @@
 //! every frame's focal length, gravity error and reported standard deviations. Views that look
 //! at a side wall show few segments and often only two Manhattan axes; the study lists the
 //! frames whose gravity is off by more than 1 degree, with what the extractor and the solver
-//! claimed about them (a `None` std is the solver's "not observable").
+//! claimed about them (a `None` std is the solver's "not observable"), and counts the frames
+//! whose gravity or focal length is off by more than 3 reported sigma (confidently wrong).
 //!
 //! `cargo run --release -p calib-perspective --example corridor_weak_views -- [scenes] [max_pitch_deg]`
+//! (with `DUMP_DIR=dir`, each frame off by more than 1 degree is written there as PGM, with its
+//! segments and vanishing points as text)
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)] // study binary
 use calib_core::camera::{Camera, Pinhole, up_from_roll_pitch};
 use calib_perspective::classical::{ClassicalConfig, GrayImage, extract_fields};
@@ -20,7 +23,7 @@ fn main() {
     let max_pitch: f64 = a.get(2).map_or(25.0, |s| s.parse().unwrap());
     let f = 240.0 / 30f64.to_radians().tan();
     let cam: Camera = Pinhole { fx: f, fy: f, cx: 319.5, cy: 239.5 }.into();
-    let (mut off, mut off_confident, mut frames) = (0, 0, 0);
+    let (mut off, mut off_confident, mut frames, mut f_confident, mut competing) = (0, 0, 0, 0, 0);
     for seed in 0..scenes {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let scene = build_scene(SceneKind::Corridor, &mut rng);
@@ -41,14 +44,45 @@ fn main() {
             let g = u.dot(&truth).clamp(-1.0, 1.0).acos().to_degrees();
             let mut cal = Calibrator::new(Config::default()).unwrap();
             cal.push(&o.observation).unwrap();
-            let (gs, std_deg) = match cal.solve() {
+            competing += usize::from(o.up_ambiguity_rad > 0.0);
+            let (gs, std_deg, f_err) = match cal.solve() {
                 Ok(rep) => (
                     rep.estimate.views[0].up_in_camera.dot(&truth).clamp(-1.0, 1.0).acos().to_degrees(),
                     rep.uncertainty.as_ref().map(|s| s.views[0].gravity_rad.to_degrees()),
+                    match (rep.estimate.focal_px, rep.uncertainty.as_ref()) {
+                        (Some(fe), Some(u)) => Some(((fe / f).ln().abs(), u.focal_px / fe)),
+                        _ => None,
+                    },
                 ),
-                Err(_) => (f64::NAN, None),
+                Err(_) => (f64::NAN, None, None),
             };
+            if let Some((e, s)) = f_err
+                && e > 3.0 * s
+            {
+                f_confident += 1;
+                println!(
+                    "scene {seed}: focal {:+.1} % with a reported {:.1} % ({} segments, gravity {gs:.2} deg)",
+                    e * 100.0,
+                    s * 100.0,
+                    o.segments.len()
+                );
+            }
             if g > 1.0 {
+                if let Some(dir) = std::env::var_os("DUMP_DIR") {
+                    // The frame as PGM and its segments and vanishing points as text.
+                    let base = std::path::Path::new(&dir).join(format!("scene{seed}_frame{frames}"));
+                    let mut pgm = b"P5\n640 480\n255\n".to_vec();
+                    pgm.extend(img.data.iter().map(|&v| v as u8));
+                    std::fs::write(base.with_extension("pgm"), pgm).unwrap();
+                    let mut t = String::new();
+                    for v in std::iter::once(&o.vertical_vp).chain(&o.horizontal_vps) {
+                        t += &format!("vp {} {} {}\n", v.x, v.y, v.z);
+                    }
+                    for sg in &o.segments {
+                        t += &format!("seg {} {} {} {}\n", sg.p0.x, sg.p0.y, sg.p1.x, sg.p1.y);
+                    }
+                    std::fs::write(base.with_extension("txt"), t).unwrap();
+                }
                 off += 1;
                 if std_deg.is_some_and(|s| g > 3.0 * s) {
                     off_confident += 1;
@@ -71,4 +105,6 @@ fn main() {
         }
     }
     println!("{off} of {frames} frames off by more than 1 degree, {off_confident} of them beyond 3 reported sigma");
+    println!("{f_confident} of {frames} frames with a focal length beyond 3 reported sigma");
+    println!("{competing} of {frames} frames with readings competing for the vertical");
 }

@@ -36,6 +36,18 @@ pub struct FieldObservation {
     /// from a model (the classical extractor) carry model errors (principal point, scene lines
     /// that are not quite orthogonal) that their residuals cannot show. `None`: no floor.
     pub intrinsics_sigma_floor: Option<[f64; 2]>,
+    /// Lower bound on the σ of this view's gravity, radians: an uncertainty its fields cannot
+    /// show (the classical extractor's competing readings of the lines). The solve raises the
+    /// view's covariance inflation until its gravity σ reaches it. `None` or 0: no floor.
+    pub gravity_sigma_floor: Option<f64>,
+    /// Lower bound on the σ of log f that this view's own evidence carries (the classical
+    /// extractor's competing readings give different focal lengths). A solve of this view
+    /// alone raises its covariance inflation until the focal σ reaches it. With several views
+    /// their agreement decides between readings, and neither the joint solve nor the streaming
+    /// gate uses it: in most real chessboard views the room's verticals compete with the
+    /// board's axes while the board's focal length is sound, and widening the gate for them
+    /// let views whose readings disagree by 3 % into the keyframes. `None` or 0: no floor.
+    pub focal_sigma_floor: Option<f64>,
 }
 
 impl FieldObservation {
@@ -63,6 +75,8 @@ impl FieldObservation {
             gravity_prior: None,
             effective_samples: None,
             intrinsics_sigma_floor: None,
+            gravity_sigma_floor: None,
+            focal_sigma_floor: None,
         }
     }
 
@@ -85,6 +99,22 @@ impl FieldObservation {
     #[must_use]
     pub fn with_effective_samples(mut self, samples: f64) -> Self {
         self.effective_samples = Some(samples);
+        self
+    }
+
+    /// Set the floor of the σ of this view's gravity, radians (see
+    /// [`FieldObservation::gravity_sigma_floor`]).
+    #[must_use]
+    pub fn with_gravity_sigma_floor(mut self, floor_rad: f64) -> Self {
+        self.gravity_sigma_floor = Some(floor_rad);
+        self
+    }
+
+    /// Set the floor of the σ of log f of this view's own evidence (see
+    /// [`FieldObservation::focal_sigma_floor`]).
+    #[must_use]
+    pub fn with_focal_sigma_floor(mut self, floor: f64) -> Self {
+        self.focal_sigma_floor = Some(floor);
         self
     }
 
@@ -159,6 +189,10 @@ pub(crate) struct View {
     pub has_latitude: bool,
     /// Floor of the view's own intrinsics σ (log f, k) for the streaming gate.
     pub sigma_floor: Option<[f64; 2]>,
+    /// Floor of the view's gravity σ, radians (0: none).
+    pub gravity_floor: f64,
+    /// Floor of the σ of log f of the view's own evidence (0: none).
+    pub focal_floor: f64,
     /// The same pixels on the full grid, for the shared-grid kernel (`None`: use `px`).
     pub dense: Option<Dense>,
 }
@@ -262,6 +296,15 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
         }
         None => 1.0,
     };
+    let floor = |what: &'static str, v: Option<f64>| match v {
+        Some(g) if !(g.is_finite() && g >= 0.0) => {
+            Err(Error::InvalidConfig { field: what, value: g, why: "must be finite and >= 0" })
+        }
+        Some(g) => Ok(g),
+        None => Ok(0.0),
+    };
+    let gravity_floor = floor("gravity_sigma_floor", obs.gravity_sigma_floor)?;
+    let focal_floor = floor("focal_sigma_floor", obs.focal_sigma_floor)?;
     Ok(View {
         stamp_ns: obs.stamp_ns,
         rejected: n - px.len(),
@@ -272,6 +315,8 @@ pub(crate) fn prepare(obs: &FieldObservation, c: [f64; 2]) -> Result<View, Error
         inflation,
         has_latitude,
         sigma_floor: obs.intrinsics_sigma_floor.filter(|f| f.iter().all(|v| v.is_finite() && *v >= 0.0)),
+        gravity_floor,
+        focal_floor,
         dense: Some(dense),
     })
 }

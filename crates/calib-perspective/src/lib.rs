@@ -743,7 +743,7 @@ fn finish(
 ) -> Report {
     let p = st.p();
     let n = views.len();
-    let (hm, bm, mm, lins) = st.joint_matrices(views, &s);
+    let (hm, bm, mut mm, lins) = st.joint_matrices(views, &s);
     let observability = observability(cfg, &hm, n, p);
     let f = s.l.exp();
     let focal_ok = !matches!(observability, Observability::FocalUnobservable { .. });
@@ -752,7 +752,35 @@ fn finish(
     let vfov = 2.0 * (hh / (2.0 * f)).atan();
     let uncertainty = if matches!(observability, Observability::Observable) {
         bm.clone().lu().try_inverse().map(|hi| {
-            let cov = &hi * &mm * &hi;
+            let mut cov = &hi * &mm * &hi;
+            // σ floors (competing readings of a view's lines, see `FieldObservation`).
+            // Focal, one view: its inflation rises until its σ of log f reaches the floor (the
+            // variance scales with it exactly). With several views the floor is left to the
+            // streaming gate and keyframe fusion: the views' agreement is what decides between
+            // readings, and inflating a view's whole evidence for its focal reading would also
+            // discard its gravity and distortion evidence (real chessboard views: the board's
+            // focal length is sound while the room's verticals compete with the board's).
+            if let ([v], [l]) = (views, lins.as_slice()) {
+                let floor2 = v.focal_floor * v.focal_floor;
+                if let Some(var) = st.view_log_f_variance(l, v)
+                    && floor2 > var
+                {
+                    mm = st.assemble(views, &lins, &s, Some(&[floor2 / var])).2;
+                    cov = &hi * &mm * &hi;
+                }
+            }
+            // Gravity: the reading's own uncertainty adds to the view's gravity block (the
+            // estimate is that of the chosen reading; the alternative is as likely as the
+            // mixture says), raising its largest σ to the floor.
+            for (i, v) in views.iter().enumerate() {
+                let cg = cov.fixed_view::<2, 2>(2 * i, 2 * i).into_owned();
+                let var = nalgebra::SymmetricEigen::new(cg).eigenvalues.max();
+                let add = v.gravity_floor * v.gravity_floor - var;
+                if add > 0.0 {
+                    cov[(2 * i, 2 * i)] += add;
+                    cov[(2 * i + 1, 2 * i + 1)] += add;
+                }
+            }
             let dvfov_df = -4.0 * hh / (4.0 * f * f + hh * hh);
             let sl = cov[(2 * n, 2 * n)].max(0.0).sqrt();
             let views_std = s

@@ -695,6 +695,39 @@ impl Settings {
         s: &State,
     ) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<ViewLin>) {
         let (_, lins) = self.build(views, s, true);
+        let (h, br, m) = self.assemble(views, &lins, s, None);
+        (h, br, m, lins)
+    }
+
+    /// A view's meat before its inflation, with the noise floor: a view whose residuals are
+    /// smaller than the stated field noise (`up_sigma`, `latitude_sigma`) gets the nominal
+    /// information, not more. Fields rendered from a model (the classical extractor) fit
+    /// exactly; their evidence is limited by the stated noise and the effective sample count.
+    fn view_meat<'a>(&self, l: &'a ViewLin) -> &'a [[f64; 4]; 4] {
+        let tr = |mm: &[[f64; 4]; 4]| (0..2 + self.p()).map(|a| mm[a][a]).sum::<f64>();
+        if tr(&l.meat) < tr(&l.bread) { &l.bread } else { &l.meat }
+    }
+
+    /// Variance of log f from one view alone (its gravity free, the distortion held), sandwich
+    /// form with the view's inflation; `None` when the view does not determine it.
+    pub fn view_log_f_variance(&self, l: &ViewLin, v: &View) -> Option<f64> {
+        let meat = self.view_meat(l);
+        let b = nalgebra::Matrix3::from_fn(|r, c| l.bread[r][c]);
+        let m = nalgebra::Matrix3::from_fn(|r, c| meat[r][c] * v.inflation);
+        let bi = b.try_inverse()?;
+        let var = (bi * m * bi)[(2, 2)];
+        (var.is_finite() && var > 0.0).then_some(var)
+    }
+
+    /// [`Settings::joint_matrices`] from the views' linearisations, each view's meat further
+    /// multiplied by `extra[i]` when given (a focal σ floor).
+    pub fn assemble(
+        &self,
+        views: &[View],
+        lins: &[ViewLin],
+        s: &State,
+        extra: Option<&[f64]>,
+    ) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
         let p = self.p();
         let n = views.len();
         let dim = 2 * n + p;
@@ -703,18 +736,13 @@ impl Settings {
         let mut br = DMatrix::zeros(dim, dim);
         for (i, (l, v)) in lins.iter().zip(views).enumerate() {
             let idx = |a: usize| if a < 2 { 2 * i + a } else { 2 * n + a - 2 };
-            // Noise floor: a view whose residuals are smaller than the stated field noise
-            // (`up_sigma`, `latitude_sigma`) gets the nominal information, not more. Fields
-            // rendered from a model (the classical extractor) fit exactly; their evidence is
-            // limited by the stated noise and the effective sample count.
-            let tr = |mm: &[[f64; 4]; 4]| (0..2 + p).map(|a| mm[a][a]).sum::<f64>();
-            let below_floor = tr(&l.meat) < tr(&l.bread);
+            let inflation = v.inflation * extra.map_or(1.0, |e| e[i]);
+            let meat = self.view_meat(l);
             for a in 0..2 + p {
                 for b in 0..2 + p {
                     h[(idx(a), idx(b))] += l.h[a][b];
                     br[(idx(a), idx(b))] += l.bread[a][b];
-                    let meat = if below_floor { l.bread[a][b] } else { l.meat[a][b] };
-                    m[(idx(a), idx(b))] += meat * v.inflation;
+                    m[(idx(a), idx(b))] += meat[a][b] * inflation;
                 }
             }
         }
@@ -726,7 +754,7 @@ impl Settings {
                 br[(2 * n + a, 2 * n + b)] += hp[a][b];
             }
         }
-        (h, br, m, lins)
+        (h, br, m)
     }
 }
 

@@ -332,7 +332,11 @@ impl StreamingCalibrator {
                 got_height: obs.image_height,
             });
         }
-        let view = fields::prepare(obs, principal_point(&self.cfg.base, obs.image_width, obs.image_height))?;
+        let mut view = fields::prepare(obs, principal_point(&self.cfg.base, obs.image_width, obs.image_height))?;
+        // The focal σ floor reports a lone view honestly; the stream's agreement between views
+        // decides between readings instead (see `FieldObservation::focal_sigma_floor`), and a
+        // one-view bootstrap must not widen the gate for it.
+        view.focal_floor = 0.0;
         self.image = Some((obs.image_width, obs.image_height));
         self.frames += 1;
         let stamp_ns = obs.stamp_ns;

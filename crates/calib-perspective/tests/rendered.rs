@@ -2,10 +2,12 @@
 //! facades, corridor, boxes, with oblique clutter, 2x2 supersampling and 2-grey-level sensor
 //! noise): classical extraction, then the joint solve over the views of each scene.
 #![allow(clippy::unwrap_used)] // test helpers outside test fns
-use calib_core::camera::{Camera, Division, Pinhole};
+use calib_core::camera::{Camera, Division, Pinhole, SimpleRadial, Ucm, up_from_roll_pitch};
 use calib_perspective::classical::{ClassicalConfig, ClassicalFields, GrayImage, extract_fields};
 use calib_perspective::{Calibrator, Config, FieldModel};
-use calib_synth::perspective::{RenderSettings, RenderedView, SceneKind, build_scene, render_view};
+use calib_synth::perspective::{
+    RenderSettings, RenderedView, SceneKind, build_scene, camera_from_world, render_scene, render_view,
+};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -111,4 +113,94 @@ fn division_minus_0_1_focal_from_rendered_scenes() {
         assert!((k + 0.1).abs() < 0.05, "{kind:?}: lambda {k}");
         assert!(worst < 1.0, "{kind:?}: gravity error {worst}°");
     }
+}
+
+/// The other two distortion models of the spec, rendered and fitted with their own model.
+#[test]
+fn simple_radial_and_ucm_focal_from_rendered_scenes() {
+    let cases: [(&str, Camera, FieldModel, f64, [u64; 3]); 2] = [
+        (
+            "simple_radial",
+            SimpleRadial { k_matrix: pinhole(), k: -0.1 }.into(),
+            FieldModel::SimpleRadial,
+            -0.1,
+            [7, 8, 9],
+        ),
+        ("ucm", Ucm { k_matrix: pinhole(), xi: 0.5 }.into(), FieldModel::Ucm, 0.5, [10, 11, 12]),
+    ];
+    for (name, cam, model, k_true, seeds) in cases {
+        let cfg = ClassicalConfig { model, estimate_distortion: true, ..ClassicalConfig::default() };
+        for (kind, seed) in [SceneKind::Street, SceneKind::Corridor, SceneKind::Boxes].into_iter().zip(seeds) {
+            let views = scene_views(kind, &cam, &cfg, 3, seed);
+            let (f, k, worst) = joint(model, &views);
+            eprintln!(
+                "{kind:?} {name} {k_true} joint: f {f:.2} ({:+.2} %), k {k:.4}, worst gravity {worst:.3}°",
+                (f / F - 1.0) * 100.0
+            );
+            // Bounds as for the division camera (focal 3 %, gravity 1°; distortion 0.05 for
+            // the Brown k1, 0.1 for ξ, whose effect at the corner is about half as large).
+            // Measured (seeds 7-12): simple radial f -0.06..+0.32 %, k -0.0995..-0.1001, gravity
+            // <= 0.15°; UCM f -1.01..-0.29 %, ξ 0.483..0.489, gravity <= 0.38°.
+            assert!((f / F - 1.0).abs() < 0.03, "{kind:?} {name}: focal {f} vs {F}");
+            let k_tol = if model == FieldModel::Ucm { 0.1 } else { 0.05 };
+            assert!((k - k_true).abs() < k_tol, "{kind:?} {name}: distortion {k} vs {k_true}");
+            assert!(worst < 1.0, "{kind:?} {name}: gravity error {worst}°");
+        }
+    }
+}
+
+/// Single corridor views at any yaw (`examples/corridor_weak_views` runs the same on more
+/// scenes): a view dominated by a striped poster whose stripes are slanted a few degrees
+/// against its edges, or mixed into a door's verticals, reads the stripes as vertical. Such a
+/// view must not be confidently wrong: its gravity and focal length stay within 3 reported σ
+/// (or the solver reports the focal length unobservable). Among these 40 frames are the three
+/// that were 2.4-5.6° off with a reported 0.3-0.7° (one with f +58 % at a reported 0.4 %)
+/// before the extractor widened its covariance by its competing readings and a jackknife over
+/// image regions.
+#[test]
+fn single_corridor_views_at_any_yaw_are_never_confidently_wrong() {
+    let cam: Camera = pinhole().into();
+    let (mut frames, mut within_1deg, mut competing) = (0, 0, 0);
+    for seed in 0..10 {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let scene = build_scene(SceneKind::Corridor, &mut rng);
+        for _ in 0..4 {
+            let (p, _) = scene.random_viewpoint(&mut rng);
+            let yaw = rng.random_range(-1.55f64..1.55);
+            let roll = rng.random_range(-15f64..15.0).to_radians();
+            let pitch = rng.random_range(-25f64..25.0).to_radians();
+            let img = render_scene(
+                &scene,
+                &cam,
+                &camera_from_world(roll, pitch, yaw),
+                &p,
+                &RenderSettings::default(),
+                &mut rng,
+            );
+            let img = GrayImage::from_u8(640, 480, &img).unwrap();
+            let Ok(o) = extract_fields(&img, &ClassicalConfig::default(), &mut ChaCha8Rng::seed_from_u64(7)) else {
+                continue; // refused with a reason (too few lines, too tilted)
+            };
+            frames += 1;
+            competing += usize::from(o.up_ambiguity_rad > 0.0);
+            let truth = up_from_roll_pitch(roll, pitch);
+            let mut cal = Calibrator::new(Config::default()).unwrap();
+            cal.push(&o.observation).unwrap();
+            let Ok(rep) = cal.solve() else { continue };
+            let g = angle_deg(&rep.estimate.views[0].up_in_camera, &truth);
+            within_1deg += usize::from(g <= 1.0);
+            let Some(u) = rep.uncertainty.as_ref() else { continue }; // "not observable"
+            let sg = u.views[0].gravity_rad.to_degrees();
+            assert!(g <= 3.0 * sg, "scene {seed}: gravity {g:.2}° off with a reported {sg:.2}°");
+            if let Some(fe) = rep.estimate.focal_px {
+                let (e, sf) = ((fe / F).ln().abs(), u.focal_px / fe);
+                assert!(e <= 3.0 * sf, "scene {seed}: focal {:+.1} % with a reported {:.1} %", e * 100.0, sf * 100.0);
+            }
+        }
+    }
+    eprintln!("{frames} frames, {within_1deg} within 1° of gravity, {competing} with competing readings");
+    // Measured: 34 of 38 frames within 1°, 2 with competing readings, none beyond 3 σ. The
+    // test keeps the weak views honest; most views must still be right (80 %).
+    assert!(frames >= 30 && within_1deg * 5 >= frames * 4, "{within_1deg} of {frames} within 1°");
+    assert!(competing >= 1, "no frame with competing readings: the test no longer exercises them");
 }

@@ -171,3 +171,45 @@ fn bad_input_gives_reasons_not_panics() {
     assert_eq!(cal.progress().views, 1);
     let _ = FieldModel::Pinhole;
 }
+
+/// The σ floors an extractor announces for its competing readings: the gravity floor raises
+/// the view's reported gravity σ, the focal floor the focal σ of a view solved alone, neither
+/// changes an estimate; with several views the focal floor is left to their agreement; a
+/// bad floor is refused by name.
+#[test]
+fn gravity_and_focal_sigma_floors() {
+    let fields = |u: &nalgebra::Vector3<f64>, seed: u64| {
+        let grid = FieldGrid { image_width: IMAGE_W, image_height: IMAGE_H, field_width: 40, field_height: 30 };
+        perspective_fields(&camera(), u, &grid, &acceptance_noise(), &mut ChaCha8Rng::seed_from_u64(seed))
+    };
+    let solve = |views: &[calib_perspective::FieldObservation]| {
+        let mut cal = Calibrator::new(Config::default()).unwrap();
+        for v in views {
+            cal.push(v).unwrap();
+        }
+        cal.solve().unwrap()
+    };
+    let (u1, u2) = (up_from_roll_pitch(0.1, 0.3), up_from_roll_pitch(-0.2, -0.25));
+    let plain = solve(&[obs(&fields(&u1, 1))]);
+    let floored = solve(&[obs(&fields(&u1, 1)).with_gravity_sigma_floor(0.05).with_focal_sigma_floor(0.1)]);
+    let (p, q) = (plain.uncertainty.unwrap(), floored.uncertainty.unwrap());
+    let f = plain.estimate.focal_px.unwrap();
+    assert_eq!(plain.estimate.focal_px, floored.estimate.focal_px, "a floor changes no estimate");
+    assert_eq!(plain.estimate.views[0].up_in_camera, floored.estimate.views[0].up_in_camera);
+    assert!(p.views[0].gravity_rad < 0.01 && p.focal_px / f < 0.02, "the floors must bite: {p:?}");
+    assert!((q.views[0].gravity_rad - 0.05).abs() < 1e-6, "gravity σ {} vs floor 0.05", q.views[0].gravity_rad);
+    assert!((q.focal_px / f - 0.1).abs() < 1e-3, "focal σ {} vs floor 0.1", q.focal_px / f);
+
+    let two = [obs(&fields(&u1, 1)), obs(&fields(&u2, 2))];
+    let plain = solve(&two).uncertainty.unwrap();
+    let floored =
+        solve(&two.map(|o| o.with_focal_sigma_floor(0.1).with_gravity_sigma_floor(0.05))).uncertainty.unwrap();
+    assert_eq!(plain.focal_px, floored.focal_px, "with two views the focal floor is not applied");
+    assert!(floored.views.iter().all(|v| (v.gravity_rad - 0.05).abs() < 1e-6));
+
+    let mut cal = Calibrator::new(Config::default()).unwrap();
+    let e = cal.push(&obs(&fields(&u1, 1)).with_gravity_sigma_floor(f64::NAN)).unwrap_err();
+    assert!(matches!(e, Error::InvalidConfig { field: "gravity_sigma_floor", .. }), "{e}");
+    let e = cal.push(&obs(&fields(&u1, 1)).with_focal_sigma_floor(-1.0)).unwrap_err();
+    assert!(matches!(e, Error::InvalidConfig { field: "focal_sigma_floor", .. }), "{e}");
+}

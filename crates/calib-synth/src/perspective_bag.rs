@@ -47,6 +47,11 @@ pub const SCENARIOS: &[(&str, &str)] = &[
     ),
     ("perspective-rendered-zoom", "as perspective-rendered, but the camera zooms (focal x1.3) half-way through"),
     (
+        "perspective-rendered-corridor",
+        "as perspective-rendered in a corridor (tiled floor and ceiling, light panels, doors, striped posters)",
+    ),
+    ("perspective-rendered-boxes", "as perspective-rendered in a room with printed boxes, half of them at random yaw"),
+    (
         "perspective-fields",
         "external up/latitude fields (32FC2/32FC1, 80x60 of 640x480) of a division camera (lambda -0.1), 1 deg noise, 10 % outliers; plus a wrong-resolution and a NaN view",
     ),
@@ -56,7 +61,8 @@ pub const SCENARIOS: &[(&str, &str)] = &[
 pub const RENDERED_SIZE: (u32, u32) = (640, 480);
 /// Vertical field of view of `perspective-rendered`, degrees.
 pub const RENDERED_VFOV_DEG: f64 = 60.0;
-/// Scene of the rendered scenarios (one scene per bag, a random viewpoint and yaw per view).
+/// Scene of the rendered scenarios but `-corridor` and `-boxes` (one scene per bag, a random
+/// viewpoint and yaw per view).
 pub const RENDERED_SCENE: SceneKind = SceneKind::Street;
 /// View rate of both scenarios, Hz.
 pub const VIEW_RATE_HZ: f64 = 2.0;
@@ -85,15 +91,35 @@ const FRAME: &str = "camera_optical";
 /// Returns the number of messages written.
 pub fn write(name: &str, path: &Path, seed: u64, duration_s: Option<f64>) -> Option<Result<u64, BagError>> {
     match name {
-        "perspective-rendered" => Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), 0.0, 1.0)),
-        "perspective-rendered-division" => {
-            Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), RENDERED_DIVISION_LAMBDA, 1.0))
+        "perspective-rendered" => {
+            Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), 0.0, 1.0, RENDERED_SCENE))
         }
-        "perspective-rendered-division-strong" => {
-            Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), RENDERED_DIVISION_STRONG_LAMBDA, 1.0))
-        }
+        "perspective-rendered-division" => Some(write_rendered(
+            path,
+            name,
+            seed,
+            duration_s.unwrap_or(6.0),
+            RENDERED_DIVISION_LAMBDA,
+            1.0,
+            RENDERED_SCENE,
+        )),
+        "perspective-rendered-division-strong" => Some(write_rendered(
+            path,
+            name,
+            seed,
+            duration_s.unwrap_or(6.0),
+            RENDERED_DIVISION_STRONG_LAMBDA,
+            1.0,
+            RENDERED_SCENE,
+        )),
         "perspective-rendered-zoom" => {
-            Some(write_rendered(path, name, seed, duration_s.unwrap_or(8.0), 0.0, RENDERED_ZOOM_FACTOR))
+            Some(write_rendered(path, name, seed, duration_s.unwrap_or(8.0), 0.0, RENDERED_ZOOM_FACTOR, RENDERED_SCENE))
+        }
+        "perspective-rendered-corridor" => {
+            Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), 0.0, 1.0, SceneKind::Corridor))
+        }
+        "perspective-rendered-boxes" => {
+            Some(write_rendered(path, name, seed, duration_s.unwrap_or(6.0), 0.0, 1.0, SceneKind::Boxes))
         }
         "perspective-fields" => Some(write_fields(path, seed, duration_s.unwrap_or(4.0))),
         _ => None,
@@ -142,6 +168,7 @@ fn write_rendered(
     duration_s: f64,
     lambda: f64,
     zoom: f64,
+    kind: SceneKind,
 ) -> Result<u64, BagError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (w, h) = RENDERED_SIZE;
@@ -158,7 +185,7 @@ fn write_rendered(
     let dt_ns = (1e9 / VIEW_RATE_HZ) as i64;
     let mut views = Vec::new();
     let mut bad = Vec::new();
-    let scene = build_scene(RENDERED_SCENE, &mut rng);
+    let scene = build_scene(kind, &mut rng);
     let settings = RenderSettings { width: w as usize, height: h as usize, ..RenderSettings::default() };
     for i in 0..n {
         let ns = START_NS + i as i64 * dt_ns;
@@ -194,7 +221,7 @@ fn write_rendered(
                     "distortion": lambda, "cx_px": cx, "cy_px": cy,
                     "width": w, "height": h, "vfov_rad": RENDERED_VFOV_DEG.to_radians(),
                     "zoom_factor_after_half": zoom },
-        "scene": format!("{RENDERED_SCENE:?}"),
+        "scene": format!("{kind:?}"),
         "views": views, "bad_frames": bad,
         "topics": { "image": "/camera/image_raw", "camera_info": "/camera/camera_info" },
     });

@@ -209,6 +209,16 @@ pub struct ClassicalFields {
     /// Relative σ of the frame's own focal length (Gauss–Newton covariance of the Manhattan
     /// refinement; infinite when the frame does not determine it).
     pub focal_rel_sigma: f64,
+    /// Spread of the up direction over the readings that compete for the vertical (see
+    /// [`ClassicalFields::alternatives`]), radians; 0 when none does. The observation's
+    /// gravity σ floor ([`FieldObservation::gravity_sigma_floor`]) is the largest of this, the
+    /// segment fit's own σ and a jackknife over image regions of the vertical segments.
+    pub up_ambiguity_rad: f64,
+    /// Spread of log f over the same readings; the observation's focal σ floor
+    /// ([`FieldObservation::focal_sigma_floor`]).
+    pub focal_ambiguity: f64,
+    /// The other Manhattan hypotheses of the frame's vanishing points, best supported first.
+    pub alternatives: Vec<Alternative>,
 }
 
 /// A vanishing point (unit homogeneous, centred scaled coordinates) and its support.
@@ -353,8 +363,37 @@ fn dir_of(v: &Vector3<f64>, fs: f64) -> Vector3<f64> {
     Vector3::new(v.x / fs, v.y / fs, v.z).normalize()
 }
 
-/// Best Manhattan frame from pairs of VPs (orthogonality gives f) or from a known focal.
-fn manhattan_hypothesis(
+/// A Manhattan hypothesis.
+#[derive(Debug, Clone, Copy)]
+struct Hypothesis {
+    frame: Frame,
+    /// Whether its focal length comes from its own vanishing points.
+    own: bool,
+    /// Support: segment length of its two vanishing points and of the predicted third axis,
+    /// halved for hint-only frames.
+    score: f64,
+    /// The two vanishing points it pairs (indices into the detected list; one for a
+    /// single-direction frame) with their segment length.
+    pair: [Option<(usize, f64)>; 2],
+}
+
+impl Hypothesis {
+    /// Support not shared with `other`: the score without the vanishing points both pair.
+    fn support_beyond(&self, other: &Hypothesis) -> f64 {
+        let shared: f64 = self
+            .pair
+            .iter()
+            .flatten()
+            .filter(|(i, _)| other.pair.iter().flatten().any(|(j, _)| i == j))
+            .map(|(_, l)| l)
+            .sum();
+        self.score - shared * if self.own { 1.0 } else { 0.5 }
+    }
+}
+
+/// Manhattan frames from pairs of VPs (orthogonality gives f) or from a known focal, best
+/// supported first.
+fn manhattan_hypotheses(
     vps: &[Vp],
     segs: &[Segment],
     c: &Vector2<f64>,
@@ -362,7 +401,7 @@ fn manhattan_hypothesis(
     cfg: &ClassicalConfig,
     f_range: (f64, f64),
     f_known: Option<f64>,
-) -> Option<(Frame, bool)> {
+) -> Vec<Hypothesis> {
     let lens: Vec<f64> = segs.iter().map(Segment::length).collect();
     let support_of = |d: &Vector3<f64>, fs: f64, exclude: &[&Vp]| -> f64 {
         let v = vp_of(d, fs);
@@ -373,11 +412,12 @@ fn manhattan_hypothesis(
             .sum()
     };
     // Texture families (see [`is_texture`]) take no part in a Manhattan frame.
-    let vps: Vec<&Vp> = vps.iter().filter(|vp| !is_texture(segs, vp, scale)).collect();
-    let mut best: Option<(Frame, bool, f64)> = None;
+    let vps: Vec<(usize, &Vp)> = vps.iter().enumerate().filter(|(_, vp)| !is_texture(segs, vp, scale)).collect();
+    let mut all: Vec<Hypothesis> = Vec::new();
     for i in 0..vps.len() {
         for j in (i + 1)..vps.len() {
-            let (a, b) = (vps[i].v, vps[j].v);
+            let ((ia, va), (ib, vb)) = (vps[i], vps[j]);
+            let (a, b) = (va.v, vb.v);
             let den = a.z * b.z;
             let f2 = -(a.x * b.x + a.y * b.y) / den;
             let (fs, own) = if den.abs() > 1e-12 && f2.is_finite() && f2 > 0.0 {
@@ -397,25 +437,34 @@ fn manhattan_hypothesis(
             }
             let db = (db - da * da.dot(&db)).normalize();
             let dc = da.cross(&db);
-            let score = vps[i].length + vps[j].length + support_of(&dc, fs, &[vps[i], vps[j]]);
+            let score = va.length + vb.length + support_of(&dc, fs, &[va, vb]);
             // Frames with the focal from this frame's lines win over hint-only frames.
             let score = if own { score } else { score * 0.5 };
-            if best.as_ref().is_none_or(|b| score > b.2) {
-                best = Some((Frame { r: Matrix3::from_columns(&[da, db, dc]), f: fs * scale }, own, score));
-            }
+            all.push(Hypothesis {
+                frame: Frame { r: Matrix3::from_columns(&[da, db, dc]), f: fs * scale },
+                own,
+                score,
+                pair: [Some((ia, va.length)), Some((ib, vb.length))],
+            });
         }
     }
-    if best.is_none()
-        && let (Some(fk), Some(vp)) = (f_known, vps.first())
+    if all.is_empty()
+        && let (Some(fk), Some(&(iv, vp))) = (f_known, vps.first())
     {
         // One direction only: complete it with any orthogonal pair (only its axis is used).
         let fs = fk / scale;
         let da = dir_of(&vp.v, fs);
         let t = if da.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
         let db = (t - da * da.dot(&t)).normalize();
-        best = Some((Frame { r: Matrix3::from_columns(&[da, db, da.cross(&db)]), f: fk }, false, vp.length));
+        all.push(Hypothesis {
+            frame: Frame { r: Matrix3::from_columns(&[da, db, da.cross(&db)]), f: fk },
+            own: false,
+            score: vp.length,
+            pair: [Some((iv, vp.length)), None],
+        });
     }
-    best.map(|(fr, own, _)| (fr, own))
+    all.sort_by(|a, b| b.score.total_cmp(&a.score));
+    all
 }
 
 /// Smallest RMS spread of a vanishing point's segment end points about their centroid, as a
@@ -464,6 +513,9 @@ struct Refined {
     sigma_log_f: f64,
     /// Same for the distortion parameter (infinite when it is not estimated).
     sigma_k: f64,
+    /// Covariance of the frame's rotation (left increment, radians²; residual variance
+    /// estimated, segments independent); `None` when the fit is singular.
+    cov_rot: Option<Matrix3<f64>>,
     /// Variance inflation for correlated segments: assigned segments per distinct scene line
     /// (see [`lines_per_segment`]).
     line_inflation: f64,
@@ -512,7 +564,7 @@ fn assign_axes(
     scale: f64,
     thr: f64,
 ) -> Vec<Option<usize>> {
-    let cam = if model == FieldModel::Pinhole || k == 0.0 { None } else { camera_of(model, fr.f, k, [c.x, c.y]).ok() };
+    let cam = cam_for_undistort(model, fr.f, k, [c.x, c.y]);
     let fs = fr.f / scale;
     let vps: Vec<Vector3<f64>> = (0..3).map(|a| vp_of(&fr.r.column(a).into_owned(), fs)).collect();
     raw.iter()
@@ -552,6 +604,7 @@ fn refine_frame(
     let mut sigma_log_f = f64::INFINITY;
     let mut sigma_k = f64::INFINITY;
     let mut line_inflation = 1.0;
+    let mut cov_rot = None;
     for _pass in 0..2 {
         let mut x = vec![0.0, 0.0, 0.0, fr.f.ln(), k];
         x.truncate(np);
@@ -682,9 +735,10 @@ fn refine_frame(
             (true, Some(hi)) => (hi[(4, 4)].max(0.0) * s2.max(1e-12)).sqrt(),
             _ => f64::INFINITY,
         };
+        cov_rot = hi.as_ref().map(|hi| Matrix3::from_fn(|r, c| hi[(r, c)] * s2.max(1e-12)));
         assign = assign_axes(raw, &fr, k, model, c, scale, ASSIGN_FACTOR * cfg.inlier_angle_rad);
     }
-    Refined { frame: fr, k, assign, rms, sigma_log_f, sigma_k, line_inflation }
+    Refined { frame: fr, k, assign, rms, sigma_log_f, sigma_k, cov_rot, line_inflation }
 }
 
 /// Distinct scene lines per assigned segment (0..1]: segments of one axis whose undistorted
@@ -698,7 +752,7 @@ fn lines_per_segment(
     model: FieldModel,
     c: &Vector2<f64>,
 ) -> f64 {
-    let cam = if model == FieldModel::Pinhole || k == 0.0 { None } else { camera_of(model, fr.f, k, [c.x, c.y]).ok() };
+    let cam = cam_for_undistort(model, fr.f, k, [c.x, c.y]);
     let mut lines: Vec<(usize, Vector3<f64>)> = Vec::new();
     let mut n = 0usize;
     for (s, a) in raw.iter().zip(assign) {
@@ -840,18 +894,18 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
             starts.push((g, Some(f_nom)));
         }
     }
-    let mut found: Option<(Refined, bool)> = None;
+    let mut found: Option<(Refined, bool, Vec<Hypothesis>)> = None;
     let mut last_vps: Vec<Vp> = Vec::new();
     let mut best_support = f64::NEG_INFINITY;
     for (k_start, f_start) in starts {
         let (res, vps) = alternate(&segs, &c, scale, pp, cfg, hint, f_range, k_prior, free_k, k_start, f_start, rng)?;
-        if let Some((rf, own)) = res {
+        if let Some((rf, own, hyps)) = res {
             let support: f64 =
                 segs.iter().zip(&rf.assign).filter(|(_, a)| a.is_some()).map(|(s, _)| s.length()).sum::<f64>()
                     * if own { 1.0 } else { 0.5 };
             if support > best_support {
                 best_support = support;
-                found = Some((rf, own));
+                found = Some((rf, own, hyps));
                 last_vps = vps;
             }
         } else if found.is_none() {
@@ -863,41 +917,40 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
     let n = fw * fh;
     let sf = s as f64;
     let sigma = cfg.kernel_fraction * scale / sf;
-    let Some((rf, own)) = found else {
+    let Some((rf, own, hyps)) = found else {
         // No Manhattan frame: an up field from a near-vertical vanishing point, if any.
         return up_only(img, cfg, &segs, &last_vps, &c, scale, hint);
     };
+    let cols: Vec<Vector3<f64>> = (0..3).map(|a| rf.frame.r.column(a).into_owned()).collect();
+    let (va, up) = vertical_axis(&rf.frame.r, hint);
+    let tilt = (-up.y).clamp(-1.0, 1.0).acos();
+    if hint.gravity_in_camera.is_none() && tilt > cfg.max_tilt_rad {
+        return Err(Error::VerticalTooTilted { tilt_deg: tilt.to_degrees(), max_deg: cfg.max_tilt_rad.to_degrees() });
+    }
+    let refine_alt = |hyp: &Hypothesis| {
+        let free_k_alt = free_k && hyp.own;
+        refine_frame(&segs, hyp.frame, rf.k, k_prior, cfg.model, hyp.own, free_k_alt, &c, scale, cfg)
+    };
+    let alternatives = alternatives(&hyps, &segs, &rf, &up, hint, cfg, refine_alt);
+    let (up_ambiguity, focal_ambiguity) = ambiguity(&alternatives, rf.frame.f);
+    // The up direction's σ from the segment fit itself (lines, not segments, independent).
+    let up_fit_sigma = rf.cov_rot.map_or(0.0, |cr| {
+        let x = up.cross_matrix();
+        let cu = x * cr * x.transpose() * rf.line_inflation;
+        nalgebra::SymmetricEigen::new(cu).eigenvalues.max().max(0.0).sqrt()
+    });
     let own = own && rf.sigma_log_f <= cfg.max_focal_rel_sigma;
     let lat_conf = if own {
         cfg.latitude_confidence * ((cfg.focal_rel_sigma_ref / rf.sigma_log_f.max(1e-12)).powi(2)).min(1.0) as f32
     } else {
         0.0
     };
-    // Vertical axis: closest to the IMU gravity, else to image up (−y).
-    let cols: Vec<Vector3<f64>> = (0..3).map(|a| rf.frame.r.column(a).into_owned()).collect();
-    let (va, _) = cols
-        .iter()
-        .enumerate()
-        .map(|(a, d)| (a, hint.gravity_in_camera.map_or(d.y.abs(), |g| d.dot(&g.normalize()).abs())))
-        .max_by(|x, y| x.1.total_cmp(&y.1))
-        .unwrap_or((0, 0.0));
-    let mut up = cols[va];
-    let flip = match hint.gravity_in_camera {
-        Some(g) => up.dot(&g) > 0.0,
-        None => up.y > 0.0,
-    };
-    if flip {
-        up = -up;
-    }
-    let tilt = (-up.y).clamp(-1.0, 1.0).acos();
-    if hint.gravity_in_camera.is_none() && tilt > cfg.max_tilt_rad {
-        return Err(Error::VerticalTooTilted { tilt_deg: tilt.to_degrees(), max_deg: cfg.max_tilt_rad.to_degrees() });
-    }
     let f = rf.frame.f;
     let cam = camera_of(cfg.model, f, if distorted { rf.k } else { 0.0 }, pp)?;
     let counts: Vec<usize> = (0..3).map(|a| rf.assign.iter().filter(|x| **x == Some(a)).count()).collect();
     let axis_segments = [counts[va], counts[(va + 1) % 3], counts[(va + 2) % 3]];
     let vert: Vec<&Segment> = segs.iter().zip(&rf.assign).filter(|(_, a)| **a == Some(va)).map(|(s, _)| s).collect();
+    let up_jackknife = vertical_jackknife(&vert, cam_for_undistort(cfg.model, f, rf.k, pp).as_ref(), &c, scale, f, img);
     let all_in: Vec<&Segment> = segs.iter().zip(&rf.assign).filter(|(_, a)| a.is_some()).map(|(s, _)| s).collect();
     let mean_len = |v: &[&Segment]| v.iter().map(|s| s.length()).sum::<f64>() / (sf * v.len().max(1) as f64);
     let mut up_f = vec![[0.0f32, -1.0]; n];
@@ -968,6 +1021,8 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
         )
         // Independent observations: the distinct scene lines, not the segments.
         .with_effective_samples((all_in.len().max(1) as f64 / rf.line_inflation.max(1.0)).max(1.0))
+        .with_gravity_sigma_floor(up_ambiguity.max(up_fit_sigma).max(up_jackknife))
+        .with_focal_sigma_floor(if own { focal_ambiguity } else { 0.0 })
         .with_intrinsics_sigma_floor([
             (rf.sigma_log_f * rf.line_inflation.sqrt()).max(cfg.focal_rel_sigma_floor),
             if rf.sigma_k.is_finite() {
@@ -986,7 +1041,194 @@ pub fn extract_fields_with<R: Rng + ?Sized>(
         axis_segments,
         rms_px: rf.rms,
         focal_rel_sigma: rf.sigma_log_f,
+        up_ambiguity_rad: up_ambiguity,
+        focal_ambiguity,
+        alternatives,
     })
+}
+
+/// The camera that undistorts segments for focal `f` and distortion `k` (`None`: pinhole, no
+/// distortion, or parameters the model refuses).
+fn cam_for_undistort(model: FieldModel, f: f64, k: f64, pp: [f64; 2]) -> Option<Camera> {
+    if model == FieldModel::Pinhole || k == 0.0 { None } else { camera_of(model, f, k, pp).ok() }
+}
+
+/// Cells per side of the grid that groups the vertical segments for [`vertical_jackknife`].
+const JACKKNIFE_GRID: usize = 4;
+
+/// Delete-one-region jackknife σ of the vertical direction, radians: the vertical segments are
+/// grouped by the cell of a [`JACKKNIFE_GRID`]² grid their midpoint falls in, and the vertical
+/// vanishing point is refitted without each group. Verticals from several structures that
+/// agree give about the fit's own σ; a family that mixes two slightly different directions (a
+/// door's edges and a poster's slanted stripes within the inlier angle) moves with the group
+/// left out, which the per-segment fit, taking its residuals as independent, cannot show
+/// (rendered corridor: 2.4° off with a reported 0.5°). 0 with fewer than two groups.
+fn vertical_jackknife(
+    vert: &[&Segment],
+    cam: Option<&Camera>,
+    c: &Vector2<f64>,
+    scale: f64,
+    f: f64,
+    img: &GrayImage,
+) -> f64 {
+    let cell_of = |s: &Segment| {
+        let m = (s.p0 + s.p1) / 2.0;
+        let gx = ((m.x / img.width as f64) * JACKKNIFE_GRID as f64).clamp(0.0, JACKKNIFE_GRID as f64 - 1.0) as usize;
+        let gy = ((m.y / img.height as f64) * JACKKNIFE_GRID as f64).clamp(0.0, JACKKNIFE_GRID as f64 - 1.0) as usize;
+        gy * JACKKNIFE_GRID + gx
+    };
+    let lines: Vec<(usize, Vector3<f64>, f64)> = vert
+        .iter()
+        .filter_map(|s| {
+            let u = Segment { p0: undistort(cam, &s.p0, c, f)?, p1: undistort(cam, &s.p1, c, f)? };
+            Some((cell_of(s), line_of(&u, c, scale), u.length()))
+        })
+        .collect();
+    let mut cells: Vec<usize> = lines.iter().map(|l| l.0).collect();
+    cells.sort_unstable();
+    cells.dedup();
+    if cells.len() < 2 {
+        return 0.0;
+    }
+    let fs = f / scale;
+    let dir = |skip: Option<usize>| {
+        let l: Vec<(Vector3<f64>, f64)> = lines.iter().filter(|x| Some(x.0) != skip).map(|x| (x.1, x.2)).collect();
+        dir_of(&refine_vp(&l), fs)
+    };
+    let all = dir(None);
+    let g = cells.len() as f64;
+    let ss: f64 = cells.iter().map(|&cell| dir(Some(cell)).dot(&all).abs().clamp(-1.0, 1.0).acos().powi(2)).sum();
+    ((g - 1.0) / g * ss).sqrt()
+}
+
+/// The vertical axis of a Manhattan frame: the axis closest to the IMU gravity, else to image
+/// up (−y), signed to point up. Returns its column and the up direction.
+fn vertical_axis(r: &Matrix3<f64>, hint: &ExtractionHint) -> (usize, Vector3<f64>) {
+    let (va, _) = (0..3)
+        .map(|a| {
+            let d = r.column(a);
+            (a, hint.gravity_in_camera.map_or(d.y.abs(), |g| d.dot(&g.normalize()).abs()))
+        })
+        .max_by(|x, y| x.1.total_cmp(&y.1))
+        .unwrap_or((0, 0.0));
+    let up = r.column(va).into_owned();
+    let flip = match hint.gravity_in_camera {
+        Some(g) => up.dot(&g) > 0.0,
+        None => up.y > 0.0,
+    };
+    (va, if flip { -up } else { up })
+}
+
+/// Another reading of the frame's lines: a Manhattan hypothesis other than the one used.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alternative {
+    /// Its support relative to the chosen hypothesis, counting only the vanishing points the
+    /// two do not share (segment length; <= 1).
+    pub support_ratio: f64,
+    /// Angle between its up direction and the chosen one, radians.
+    pub up_angle_rad: f64,
+    /// Its focal length when its own vanishing points give one, pixels.
+    pub focal_px: Option<f64>,
+    /// Whether it competes for the vertical and was refined on all segments (then its support
+    /// compares the two verticals on the segments they do not share); only these count in
+    /// [`ClassicalFields::up_ambiguity_rad`].
+    pub refined: bool,
+}
+
+/// The hypotheses after the first (the chosen one) whose vertical axis the extractor would
+/// accept, compared with the chosen up direction `up` and focal length `f`.
+fn alternatives(
+    hyps: &[Hypothesis],
+    segs: &[Segment],
+    chosen: &Refined,
+    up: &Vector3<f64>,
+    hint: &ExtractionHint,
+    cfg: &ClassicalConfig,
+    refine: impl Fn(&Hypothesis) -> Refined,
+) -> Vec<Alternative> {
+    let Some(best) = hyps.first() else { return Vec::new() };
+    let (va, _) = vertical_axis(&chosen.frame.r, hint);
+    let mut out: Vec<Alternative> = Vec::new();
+    for h in hyps.iter().skip(1) {
+        let (_, u) = vertical_axis(&h.frame.r, hint);
+        if hint.gravity_in_camera.is_none() && (-u.y).clamp(-1.0, 1.0).acos() > cfg.max_tilt_rad {
+            continue;
+        }
+        let angle = u.dot(up).clamp(-1.0, 1.0).acos();
+        if !(SAME_VERTICAL_RAD..COMPETING_VERTICAL_RAD).contains(&angle) {
+            // Compared on what they do not share: two readings that pair the same strong
+            // family (the floor lines) with different partners differ only in those partners.
+            let (theirs, ours) = (h.support_beyond(best), best.support_beyond(h));
+            out.push(Alternative {
+                support_ratio: if ours > 0.0 { (theirs / ours).min(1.0) } else { 1.0 },
+                up_angle_rad: angle,
+                focal_px: h.own.then_some(h.frame.f),
+                refined: false,
+            });
+            continue;
+        }
+        // A competitor for the vertical, refined on all segments like the chosen reading: a
+        // family split by uncorrected distortion (the columns of a chessboard seen through a
+        // barrel lens) refines onto the chosen frame, a distinct structure stays apart.
+        let r = refine(h);
+        let (vb, u) = vertical_axis(&r.frame.r, hint);
+        let angle = u.dot(up).clamp(-1.0, 1.0).acos();
+        if out.iter().any(|a| a.refined && (a.up_angle_rad - angle).abs() < 0.2f64.to_radians()) {
+            continue; // the same local optimum again
+        }
+        // Support of the two verticals on the segments they do not share.
+        let (mut theirs, mut ours) = (0.0, 0.0);
+        for ((sg, a), b) in segs.iter().zip(&chosen.assign).zip(&r.assign) {
+            match (*a == Some(va), *b == Some(vb)) {
+                (true, false) => ours += sg.length(),
+                (false, true) => theirs += sg.length(),
+                _ => {}
+            }
+        }
+        out.push(Alternative {
+            support_ratio: if ours > 0.0 { (theirs / ours).min(1.0) } else { 1.0 },
+            up_angle_rad: angle,
+            focal_px: (h.own && r.sigma_log_f.is_finite()).then_some(r.frame.f),
+            refined: true,
+        });
+    }
+    out
+}
+
+/// Alternatives whose vertical lies within this angle of the chosen one compete with it: two
+/// near-vertical line families (a door's edges and the slightly slanted stripes of a poster
+/// beside it) that the image-up prior cannot tell apart. A reading farther off puts another
+/// scene axis up; the image-up prior (roll and pitch rarely beyond 45°) settles those, and the
+/// rendered corridor study finds the chosen reading right whenever the competitors are that far.
+const COMPETING_VERTICAL_RAD: f64 = 15.0 * std::f64::consts::PI / 180.0;
+
+/// Alternatives whose vertical lies within this angle of the chosen one share its vertical
+/// line family and differ in a horizontal one (paired with another horizontal vanishing point,
+/// the orthonormalised vertical moves a little). They do not compete for the vertical, and
+/// their support is mostly the shared family's: a poorer horizontal pairing (a poster's stripes
+/// against the floor lines) scores nearly as high and would call every such frame ambiguous
+/// (the corridor study: 24 of 147 frames with the focal length right to 0.3 % lost it).
+const SAME_VERTICAL_RAD: f64 = std::f64::consts::PI / 180.0;
+
+/// How far the frame's competing readings spread its up direction and focal length (the
+/// chosen reading stays; its covariance widens to cover them): the
+/// standard deviations (radians; of log f) of the mixture of the chosen hypothesis and its
+/// competitors for the vertical (between [`SAME_VERTICAL_RAD`] and [`COMPETING_VERTICAL_RAD`]
+/// from it), each weighted by its support.
+/// Zero when nothing competes. In the rendered corridor study two of the three single views
+/// that were confidently wrong had such a competitor, a striped poster's family against the
+/// true verticals (5.6° off the gravity with a reported 0.34°, and f +58 % at a reported 0.4 %;
+/// 5.5° at 0.66°); the third mixed both in one family ([`vertical_jackknife`]).
+fn ambiguity(alts: &[Alternative], f: f64) -> (f64, f64) {
+    let near: Vec<&Alternative> = alts
+        .iter()
+        .filter(|a| a.refined && (SAME_VERTICAL_RAD..COMPETING_VERTICAL_RAD).contains(&a.up_angle_rad))
+        .collect();
+    let total = 1.0 + near.iter().map(|a| a.support_ratio).sum::<f64>();
+    let var_up = near.iter().map(|a| a.support_ratio * a.up_angle_rad.powi(2)).sum::<f64>() / total;
+    let var_f =
+        near.iter().filter_map(|a| a.focal_px.map(|fa| a.support_ratio * (fa / f).ln().powi(2))).sum::<f64>() / total;
+    (var_up.sqrt(), var_f.sqrt())
 }
 
 /// Barrel-distortion starts of the alternation per model (normalised units; about 6 % and
@@ -1002,7 +1244,7 @@ fn barrel_guesses(model: FieldModel) -> &'static [f64] {
 
 /// Result of [`alternate`]: the refined frame (and whether its focal is the frame's own) and
 /// the last vanishing points.
-type Alternation = (Option<(Refined, bool)>, Vec<Vp>);
+type Alternation = (Option<(Refined, bool, Vec<Hypothesis>)>, Vec<Vp>);
 
 /// Rounds of "undistort with the current estimate, detect vanishing points, refine the
 /// Manhattan frame" from distortion `k` and focal `f_cur` (spec §6.2 a).
@@ -1024,7 +1266,7 @@ fn alternate<R: Rng + ?Sized>(
     let distorted = cfg.model != FieldModel::Pinhole;
     let (mut k, mut f_cur) = (k, f_cur);
     let rounds = if free_k { cfg.alternations.max(1) } else { 1 };
-    let mut found: Option<(Refined, bool)> = None;
+    let mut found: Option<(Refined, bool, Vec<Hypothesis>)> = None;
     let mut last_vps: Vec<Vp> = Vec::new();
     for _ in 0..rounds {
         // Undistort the segments with the current estimate (identity for k = 0).
@@ -1043,7 +1285,8 @@ fn alternate<R: Rng + ?Sized>(
             })
             .collect();
         let vps = detect_vps(&useg, c, scale, cfg, rng);
-        let Some((fr, own)) = manhattan_hypothesis(&vps, &useg, c, scale, cfg, f_range, hint.focal_px) else {
+        let hyps = manhattan_hypotheses(&vps, &useg, c, scale, cfg, f_range, hint.focal_px);
+        let Some(&Hypothesis { frame: fr, own, .. }) = hyps.first() else {
             last_vps = vps;
             break;
         };
@@ -1056,7 +1299,7 @@ fn alternate<R: Rng + ?Sized>(
         k = rf.k;
         f_cur = Some(rf.frame.f);
         last_vps = vps;
-        found = Some((rf, own));
+        found = Some((rf, own, hyps));
         if settled {
             // Undistorting with this k again would find the same vanishing points.
             break;
@@ -1165,5 +1408,8 @@ fn up_only(
         axis_segments: [vert.len(), 0, 0],
         rms_px: f64::NAN,
         focal_rel_sigma: f64::INFINITY,
+        up_ambiguity_rad: 0.0,
+        focal_ambiguity: 0.0,
+        alternatives: Vec::new(),
     })
 }
