@@ -10,11 +10,11 @@
 //! (with `DUMP_DIR=dir`, each frame off by more than 1 degree is written there as PGM, with its
 //! segments and vanishing points as text)
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)] // study binary
-use calib_core::camera::{Camera, Pinhole, up_from_roll_pitch};
+use calib_core::camera::{Camera, Pinhole};
 use calib_perspective::classical::{ClassicalConfig, GrayImage, extract_fields};
 use calib_perspective::{Calibrator, Config};
-use calib_synth::perspective::{RenderSettings, SceneKind, build_scene, camera_from_world, render_scene};
-use rand::{Rng, SeedableRng};
+use calib_synth::perspective::{RenderSettings, SceneKind, build_scene, render_view_any_yaw};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn main() {
@@ -28,14 +28,16 @@ fn main() {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let scene = build_scene(SceneKind::Corridor, &mut rng);
         for _ in 0..4 {
-            let (p, _) = scene.random_viewpoint(&mut rng);
-            let yaw = rng.random_range(-1.55f64..1.55);
-            let roll = rng.random_range(-15f64..15.0).to_radians();
-            let pitch = rng.random_range(-max_pitch..max_pitch).to_radians();
-            let r = camera_from_world(roll, pitch, yaw);
-            let img = render_scene(&scene, &cam, &r, &p, &RenderSettings::default(), &mut rng);
-            let img = GrayImage::from_u8(640, 480, &img).unwrap();
-            let truth = up_from_roll_pitch(roll, pitch);
+            let v = render_view_any_yaw(
+                &scene,
+                &cam,
+                15f64.to_radians(),
+                max_pitch.to_radians(),
+                &RenderSettings::default(),
+                &mut rng,
+            );
+            let (yaw, roll, pitch, truth) = (v.yaw, v.roll, v.pitch, v.up_in_camera);
+            let img = GrayImage::from_u8(640, 480, &v.image).unwrap();
             let Ok(o) = extract_fields(&img, &ClassicalConfig::default(), &mut ChaCha8Rng::seed_from_u64(7)) else {
                 continue;
             };

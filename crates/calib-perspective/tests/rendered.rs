@@ -2,11 +2,11 @@
 //! facades, corridor, boxes, with oblique clutter, 2x2 supersampling and 2-grey-level sensor
 //! noise): classical extraction, then the joint solve over the views of each scene.
 #![allow(clippy::unwrap_used)] // test helpers outside test fns
-use calib_core::camera::{Camera, Division, Pinhole, SimpleRadial, Ucm, up_from_roll_pitch};
+use calib_core::camera::{Camera, Division, Pinhole, SimpleRadial, Ucm};
 use calib_perspective::classical::{ClassicalConfig, ClassicalFields, GrayImage, extract_fields};
 use calib_perspective::{Calibrator, Config, FieldModel};
 use calib_synth::perspective::{
-    RenderSettings, RenderedView, SceneKind, build_scene, camera_from_world, render_scene, render_view,
+    RenderSettings, RenderedView, SceneKind, build_scene, render_view, render_view_any_yaw,
 };
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
@@ -165,25 +165,21 @@ fn single_corridor_views_at_any_yaw_are_never_confidently_wrong() {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let scene = build_scene(SceneKind::Corridor, &mut rng);
         for _ in 0..4 {
-            let (p, _) = scene.random_viewpoint(&mut rng);
-            let yaw = rng.random_range(-1.55f64..1.55);
-            let roll = rng.random_range(-15f64..15.0).to_radians();
-            let pitch = rng.random_range(-25f64..25.0).to_radians();
-            let img = render_scene(
+            let v = render_view_any_yaw(
                 &scene,
                 &cam,
-                &camera_from_world(roll, pitch, yaw),
-                &p,
+                15f64.to_radians(),
+                25f64.to_radians(),
                 &RenderSettings::default(),
                 &mut rng,
             );
-            let img = GrayImage::from_u8(640, 480, &img).unwrap();
+            let img = GrayImage::from_u8(640, 480, &v.image).unwrap();
             let Ok(o) = extract_fields(&img, &ClassicalConfig::default(), &mut ChaCha8Rng::seed_from_u64(7)) else {
                 continue; // refused with a reason (too few lines, too tilted)
             };
             frames += 1;
             competing += usize::from(o.up_ambiguity_rad > 0.0);
-            let truth = up_from_roll_pitch(roll, pitch);
+            let truth = v.up_in_camera;
             let mut cal = Calibrator::new(Config::default()).unwrap();
             cal.push(&o.observation).unwrap();
             let Ok(rep) = cal.solve() else { continue };

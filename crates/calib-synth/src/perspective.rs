@@ -1123,6 +1123,30 @@ pub fn render_view<R: Rng + ?Sized>(
     RenderedView { image, roll, pitch, yaw, position, up_in_camera: up_from_roll_pitch(roll, pitch) }
 }
 
+/// Largest yaw of [`render_view_any_yaw`], radians (just short of ±90°, where a corridor
+/// camera faces a side wall squarely).
+pub const ANY_YAW_MAX_RAD: f64 = 1.55;
+
+/// Render `scene` from a random viewpoint of the scene at any yaw (±[`ANY_YAW_MAX_RAD`], not the
+/// scene's own yaw range), a uniform roll within ±`max_roll` and pitch within ±`max_pitch`
+/// (radians): weak and adversarial single views, e.g. a corridor camera facing a side wall.
+pub fn render_view_any_yaw<R: Rng + ?Sized>(
+    scene: &Scene,
+    camera: &Camera,
+    max_roll: f64,
+    max_pitch: f64,
+    settings: &RenderSettings,
+    rng: &mut R,
+) -> RenderedView {
+    let (position, _) = scene.random_viewpoint(rng);
+    let yaw = rng.random_range(-ANY_YAW_MAX_RAD..ANY_YAW_MAX_RAD);
+    let roll = rng.random_range(-max_roll..max_roll);
+    let pitch = rng.random_range(-max_pitch..max_pitch);
+    let r = camera_from_world(roll, pitch, yaw);
+    let image = render_scene(scene, camera, &r, &position, settings, rng);
+    RenderedView { image, roll, pitch, yaw, position, up_in_camera: up_from_roll_pitch(roll, pitch) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
