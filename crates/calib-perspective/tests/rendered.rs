@@ -5,9 +5,7 @@
 use calib_core::camera::{Camera, Division, Pinhole, SimpleRadial, Ucm};
 use calib_perspective::classical::{ClassicalConfig, ClassicalFields, GrayImage, extract_fields};
 use calib_perspective::{Calibrator, Config, FieldModel};
-use calib_synth::perspective::{
-    RenderSettings, RenderedView, SceneKind, build_scene, render_view, render_view_any_yaw,
-};
+use calib_synth::perspective::{RenderSettings, RenderedView, SceneKind, any_yaw_views, build_scene, render_view};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -161,37 +159,25 @@ fn simple_radial_and_ucm_focal_from_rendered_scenes() {
 fn single_corridor_views_at_any_yaw_are_never_confidently_wrong() {
     let cam: Camera = pinhole().into();
     let (mut frames, mut within_1deg, mut competing) = (0, 0, 0);
-    for seed in 0..10 {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let scene = build_scene(SceneKind::Corridor, &mut rng);
-        for _ in 0..4 {
-            let v = render_view_any_yaw(
-                &scene,
-                &cam,
-                15f64.to_radians(),
-                25f64.to_radians(),
-                &RenderSettings::default(),
-                &mut rng,
-            );
-            let img = GrayImage::from_u8(640, 480, &v.image).unwrap();
-            let Ok(o) = extract_fields(&img, &ClassicalConfig::default(), &mut ChaCha8Rng::seed_from_u64(7)) else {
-                continue; // refused with a reason (too few lines, too tilted)
-            };
-            frames += 1;
-            competing += usize::from(o.up_ambiguity_rad > 0.0);
-            let truth = v.up_in_camera;
-            let mut cal = Calibrator::new(Config::default()).unwrap();
-            cal.push(&o.observation).unwrap();
-            let Ok(rep) = cal.solve() else { continue };
-            let g = angle_deg(&rep.estimate.views[0].up_in_camera, &truth);
-            within_1deg += usize::from(g <= 1.0);
-            let Some(u) = rep.uncertainty.as_ref() else { continue }; // "not observable"
-            let sg = u.views[0].gravity_rad.to_degrees();
-            assert!(g <= 3.0 * sg, "scene {seed}: gravity {g:.2}° off with a reported {sg:.2}°");
-            if let Some(fe) = rep.estimate.focal_px {
-                let (e, sf) = ((fe / F).ln().abs(), u.focal_px / fe);
-                assert!(e <= 3.0 * sf, "scene {seed}: focal {:+.1} % with a reported {:.1} %", e * 100.0, sf * 100.0);
-            }
+    for (seed, v) in any_yaw_views(SceneKind::Corridor, 0..10, 4, &cam, 15f64.to_radians(), 25f64.to_radians()) {
+        let img = GrayImage::from_u8(640, 480, &v.image).unwrap();
+        let Ok(o) = extract_fields(&img, &ClassicalConfig::default(), &mut ChaCha8Rng::seed_from_u64(7)) else {
+            continue; // refused with a reason (too few lines, too tilted)
+        };
+        frames += 1;
+        competing += usize::from(o.up_ambiguity_rad > 0.0);
+        let truth = v.up_in_camera;
+        let mut cal = Calibrator::new(Config::default()).unwrap();
+        cal.push(&o.observation).unwrap();
+        let Ok(rep) = cal.solve() else { continue };
+        let g = angle_deg(&rep.estimate.views[0].up_in_camera, &truth);
+        within_1deg += usize::from(g <= 1.0);
+        let Some(u) = rep.uncertainty.as_ref() else { continue }; // "not observable"
+        let sg = u.views[0].gravity_rad.to_degrees();
+        assert!(g <= 3.0 * sg, "scene {seed}: gravity {g:.2}° off with a reported {sg:.2}°");
+        if let Some(fe) = rep.estimate.focal_px {
+            let (e, sf) = ((fe / F).ln().abs(), u.focal_px / fe);
+            assert!(e <= 3.0 * sf, "scene {seed}: focal {:+.1} % with a reported {:.1} %", e * 100.0, sf * 100.0);
         }
     }
     eprintln!("{frames} frames, {within_1deg} within 1° of gravity, {competing} with competing readings");

@@ -1147,6 +1147,28 @@ pub fn render_view_any_yaw<R: Rng + ?Sized>(
     RenderedView { image, roll, pitch, yaw, position, up_in_camera: up_from_roll_pitch(roll, pitch) }
 }
 
+/// `per_scene` views at any yaw ([`render_view_any_yaw`], default render settings) of each
+/// scene of `kind` built from the seeds `seeds` (one ChaCha8 stream per seed: the scene, then
+/// its views), with the seed of each: the weak-single-view study and its regression test.
+pub fn any_yaw_views<'a>(
+    kind: SceneKind,
+    seeds: std::ops::Range<u64>,
+    per_scene: usize,
+    camera: &'a Camera,
+    max_roll: f64,
+    max_pitch: f64,
+) -> impl Iterator<Item = (u64, RenderedView)> + 'a {
+    use rand::SeedableRng;
+    seeds.flat_map(move |seed| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let scene = build_scene(kind, &mut rng);
+        let settings = RenderSettings::default();
+        (0..per_scene)
+            .map(|_| (seed, render_view_any_yaw(&scene, camera, max_roll, max_pitch, &settings, &mut rng)))
+            .collect::<Vec<_>>()
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
