@@ -37,8 +37,9 @@ pub struct FieldObservation {
     /// that are not quite orthogonal) that their residuals cannot show. `None`: no floor.
     pub intrinsics_sigma_floor: Option<[f64; 2]>,
     /// Lower bound on the σ of this view's gravity, radians: an uncertainty its fields cannot
-    /// show (the classical extractor's competing readings of the lines). The solve raises the
-    /// view's covariance inflation until its gravity σ reaches it. `None` or 0: no floor.
+    /// show (the classical extractor's competing readings of the lines). The solve adds to the
+    /// view's gravity covariance until its largest σ reaches it; estimates and the intrinsics'
+    /// covariance are unchanged. `None` or 0: no floor.
     pub gravity_sigma_floor: Option<f64>,
     /// Lower bound on the σ of log f that this view's own evidence carries (the classical
     /// extractor's competing readings give different focal lengths). A solve of this view

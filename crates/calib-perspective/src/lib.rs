@@ -755,11 +755,11 @@ fn finish(
             let mut cov = &hi * &mm * &hi;
             // σ floors (competing readings of a view's lines, see `FieldObservation`).
             // Focal, one view: its inflation rises until its σ of log f reaches the floor (the
-            // variance scales with it exactly). With several views the floor is left to the
-            // streaming gate and keyframe fusion: the views' agreement is what decides between
-            // readings, and inflating a view's whole evidence for its focal reading would also
-            // discard its gravity and distortion evidence (real chessboard views: the board's
-            // focal length is sound while the room's verticals compete with the board's).
+            // variance scales with it exactly). With several views it is not applied: their
+            // agreement is what decides between readings, and inflating a view's whole evidence
+            // for its focal reading would also discard its gravity and distortion evidence
+            // (real chessboard views: the board's focal length is sound while the room's
+            // verticals compete with the board's).
             if let ([v], [l]) = (views, lins.as_slice()) {
                 let floor2 = v.focal_floor * v.focal_floor;
                 if let Some(var) = st.view_log_f_variance(l, v)
