@@ -72,14 +72,17 @@ impl<C: Calibrator> Engine<C> {
         }
     }
 
-    fn reject(&mut self, key: &str, r: &Rejection) {
+    /// Count and (the first few of each reason) log a rejected message, with its header stamp
+    /// when it has one, so the user can find the frame or sample in the recording.
+    fn reject(&mut self, key: &str, r: &Rejection, stamp: Option<Time>) {
         let n = self.kit_rejections.entry(r.reason.clone()).or_default();
         *n += 1;
         if *n <= LOG_REJECTIONS_PER_REASON {
             log::warn!(
-                "{}: rejected ({}): {}{}",
+                "{}: rejected ({}){}: {}{}",
                 self.names.resolve(key),
                 r.reason,
+                stamp.map_or(String::new(), |t| format!(" at stamp {:.6} s", t.as_secs_f64())),
                 r.detail,
                 if *n == LOG_REJECTIONS_PER_REASON {
                     " (further rejections of this kind are only counted)"
@@ -97,7 +100,7 @@ impl<C: Calibrator> Engine<C> {
         if let Some(s) = self.stats.get_mut(key) {
             s.decode_errors += 1;
         }
-        self.reject(key, &Rejection::new("decode_error", detail));
+        self.reject(key, &Rejection::new("decode_error", detail), None);
     }
 
     pub fn count_drop(&mut self, key: &str, n: u64) {
@@ -125,7 +128,7 @@ impl<C: Calibrator> Engine<C> {
                             (prev - ns) as f64 * 1e-9
                         ),
                     );
-                    self.reject(key, &r);
+                    self.reject(key, &r, stamp);
                     return;
                 }
                 s.last_stamp_ns = Some(ns);
@@ -142,7 +145,7 @@ impl<C: Calibrator> Engine<C> {
                     self.last_stamp = Some(self.last_stamp.map_or(t, |l| l.max(t)));
                 }
             }
-            Err(r) => self.reject(key, &r),
+            Err(r) => self.reject(key, &r, stamp),
         }
     }
 

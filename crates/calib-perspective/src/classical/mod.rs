@@ -19,6 +19,13 @@
 //!
 //! A frame whose lines do not determine the focal length (fewer than two finite vanishing
 //! points) yields an up field only (zero latitude confidence), using a focal hint if given.
+//!
+//! What the lines leave open goes with the fields as σ floors of the observation
+//! ([`FieldObservation::gravity_sigma_floor`], [`FieldObservation::focal_sigma_floor`]): the
+//! spread of the other Manhattan hypotheses that compete for the vertical (refined on all
+//! segments, weighted by the support they do not share with the chosen one), the segment fit's
+//! own σ of the vertical, and a delete-one-region jackknife of the vertical vanishing point.
+//! A view dominated by a striped poster is then reported unsure instead of confidently wrong.
 mod lsd;
 
 use calib_core::camera::{Camera, CameraModel, field_at};
