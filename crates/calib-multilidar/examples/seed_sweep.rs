@@ -106,6 +106,13 @@ fn main() {
                     for k in 0..3 {
                         nsig = nsig.max(chart[k].abs() / rc[(k, k)].max(1e-30).sqrt());
                         nsig = nsig.max(rrel[k].to_radians().abs() / rc[(k + 3, k + 3)].max(1e-30).sqrt());
+                        if verbose {
+                            println!(
+                                "      s{s} rel axis {k}: t {:.2} sig, r {:.2} sig",
+                                chart[k].abs() / rc[(k, k)].max(1e-30).sqrt(),
+                                rrel[k].to_radians().abs() / rc[(k + 3, k + 3)].max(1e-30).sqrt()
+                            );
+                        }
                     }
                     detail += &format!(" s{s}: {a:.2}deg {:.1?}cm rotvec(ref frame) {:.2?}deg", rel * 100.0, rrel);
                 }
@@ -139,6 +146,12 @@ fn main() {
                 let c = e.covariance[s];
                 for k in 0..3 {
                     nsig = nsig.max(w[k].abs() / c[(k + 3, k + 3)].max(1e-30).sqrt());
+                    if verbose {
+                        println!(
+                            "      s{s} S2V rot axis {k}: {:.2} sig",
+                            w[k].abs() / c[(k + 3, k + 3)].max(1e-30).sqrt()
+                        );
+                    }
                 }
             }
             let max_std = est_sensors.iter().flat_map(|&s| e.std(s)[3..].to_vec()).fold(0.0, f64::max).to_degrees();

@@ -92,6 +92,11 @@ pub struct Config {
     pub ready_min_sweeps_in_view: usize,
     /// Seed of the internal RANSAC generator.
     pub seed: u64,
+    /// Motion mode: a solve whose own checks flag it (the ground-tilt check, the ground-height
+    /// check, the cross-check of the two relative solves) is run again from its own result, at
+    /// most this many times, until the checks pass (0: never). The change between the first
+    /// and the last run joins the covariance.
+    pub max_restarts: usize,
 }
 
 impl Default for Config {
@@ -124,6 +129,7 @@ impl Default for Config {
             ready_min_heading_change_rad: 90f64.to_radians(),
             ready_min_sweeps_in_view: 10,
             seed: 0,
+            max_restarts: 2,
         }
     }
 }
@@ -212,6 +218,7 @@ impl Config {
             ">= 2",
         )?;
         check("max_points_per_sweep", self.max_points_per_sweep as f64, self.max_points_per_sweep >= 10, ">= 10")?;
+        check("max_restarts", self.max_restarts as f64, self.max_restarts <= MAX_RESTARTS, "<= 5")?;
         if let TargetRegion::Box(b) = &self.target {
             let ok = (b.max - b.min).iter().all(|d| *d > 0.0);
             check("target.box", (b.max - b.min).min(), ok, "max > min on every axis")?;
@@ -477,6 +484,9 @@ fn cross_check_relative(fixed: &SolveOutput, free: &SolveOutput) -> Vec<Option<V
         })
         .collect()
 }
+
+/// Largest accepted [`Config::max_restarts`].
+const MAX_RESTARTS: usize = 5;
 
 /// Upper limit of the coarse registration's initial standard deviation (m).
 const MAX_COARSE_SIGMA_M: f64 = 1.0;
@@ -937,7 +947,63 @@ impl Calibrator {
         Ok((InitialState { mean: x, cov: p, time_s: t0 }, meas))
     }
 
+    /// The motion-mode solve: one pass from the initial extrinsics and, while a pass's own
+    /// checks flag it, passes from the previous pass's result ([`Config::max_restarts`]).
+    ///
+    /// Why: the coarse rounds can leave the whole rig with a common rotation error of the order
+    /// of a degree that the later rounds, each a correction of the previous one, do not remove;
+    /// the checks see it (a ground tilt between sensors that see the target from different
+    /// headings, the two relative solves disagreeing). Started from that result, the coarse
+    /// rounds begin within a degree and usually converge: of the flagged seeds of
+    /// `examples/seed_sweep.rs`, 3-sensor seeds 13, 20 and 28 then meet the target (13 went
+    /// from 0.76 to 0.06 degree sensor-to-sensor) and 2-sensor seed 23 from 1.07 to 0.29 degree,
+    /// but 3-sensor seed 23 passes the checks 1.6 degrees off. So the first pass's flags stay in
+    /// the report (prefixed "first solve: "), and the change between the first and the last
+    /// pass, which says how far the answer depends on the start, joins the covariance (in both
+    /// charts).
     fn solve_motion(&self) -> Result<Report, Error> {
+        let (first, first_flags) = self.solve_motion_pass(&self.cfg.initial_vehicle_from_lidar)?;
+        if first_flags.is_empty() || self.cfg.max_restarts == 0 {
+            return Ok(first);
+        }
+        let mut last = first.clone();
+        let mut flagged = true;
+        let mut restarts = 0;
+        while flagged && restarts < self.cfg.max_restarts {
+            let (next, f) = self.solve_motion_pass(&last.estimate.vehicle_from_lidar)?;
+            last = next;
+            flagged = !f.is_empty();
+            restarts += 1;
+        }
+        let (a, b) = (&first.estimate, &last.estimate.clone());
+        let (ra, rb) = (a.reference, b.reference);
+        let mut worst = (0f64, 0f64);
+        for s in 0..a.vehicle_from_lidar.len() {
+            let d = vec_from_iso(&(b.vehicle_from_lidar[s] * a.vehicle_from_lidar[s].inverse()));
+            last.estimate.covariance[s] += d * d.transpose();
+            worst.0 = worst.0.max(d.fixed_rows::<3>(3).norm());
+            if s != rb && ra == rb {
+                let rel = |e: &Estimate| e.vehicle_from_lidar[rb].inverse() * e.vehicle_from_lidar[s];
+                let dr = vec_from_iso(&(rel(b) * rel(a).inverse()));
+                last.estimate.relative_covariance[s] += dr * dr.transpose();
+                worst = (worst.0.max(dr.fixed_rows::<3>(3).norm()), worst.1.max(dr.fixed_rows::<3>(0).norm()));
+            }
+        }
+        // The first solve's flags stay: a restart whose checks pass is closer to the truth on
+        // most flagged seeds, but not on all (3-sensor seed 23 passes them 1.6 degrees off).
+        last.warnings.extend(first_flags.iter().map(|w| format!("first solve: {w}")));
+        last.warnings.push(format!(
+            "the first solve's own checks flagged it; it was run again from its result {restarts} time(s){}; the rotations moved by up to {:.2} degrees and the sensor-to-sensor translations by up to {:.1} cm, which joins the covariance",
+            if flagged { " and is still flagged" } else { ", whose checks pass" },
+            worst.0.to_degrees(),
+            100.0 * worst.1
+        ));
+        Ok(last)
+    }
+
+    /// One motion-mode pass from `start` (the extrinsics the registration rounds begin with);
+    /// also the warnings of its own checks that flag the result as not trustworthy.
+    fn solve_motion_pass(&self, start: &[Isometry3<f64>]) -> Result<(Report, Vec<String>), Error> {
         let n = self.cfg.initial_vehicle_from_lidar.len();
         let (init, meas) = self.motion_measurements()?;
         let traj = ukf::filter_and_smooth(&init, &meas, N_SRC, &self.cfg.ukf)?;
@@ -1018,7 +1084,9 @@ impl Calibrator {
             &posed.iter().map(|p| (p.pose.translation.vector - centre).norm()).collect::<Vec<_>>(),
         );
         let expected_m = self.cfg.prior_rotation_std_rad * lever + self.cfg.prior_translation_std_m;
-        let mut current = self.cfg.initial_vehicle_from_lidar.clone();
+        let mut current = start.to_vec();
+        // Indices into `warnings` of the messages that flag the result as not trustworthy.
+        let mut flags: Vec<usize> = Vec::new();
         let min_views = self.cfg.min_target_sweeps_per_sensor;
         let mut last = None;
         let mut final_ground_offsets = vec![None; n];
@@ -1230,6 +1298,7 @@ impl Calibrator {
                 let pz = self.cfg.prior_translation_std_m.powi(2);
                 out.relative_covariance[s][(2, 2)] = out.relative_covariance[s][(2, 2)].max(2.0 * pz);
                 out.covariance[s][(2, 2)] = out.covariance[s][(2, 2)].max(pz);
+                flags.push(warnings.len());
                 warnings.push(format!(
                     "sensor {s}: its ground near the target lies {:.1} cm {} sensor {}'s after calibration; its height and tilt relative to that sensor are not trustworthy (uneven ground, or views that share no surface)",
                     100.0 * h.abs(),
@@ -1260,6 +1329,7 @@ impl Calibrator {
                         }
                     }
                 }
+                flags.push(warnings.len());
                 warnings.push(format!(
                     "sensor {s}: its ground near the target is tilted {:.2} degrees ({:.1} sigma) against sensor {}'s after calibration; its roll and pitch relative to that sensor, and the roll and pitch of every sensor to the vehicle, are not trustworthy (uneven ground, or views that share no surface)",
                     t.angle_rad.to_degrees(),
@@ -1311,6 +1381,7 @@ impl Calibrator {
             let rot = d.fixed_rows::<3>(3).norm();
             let tr = d.fixed_rows::<3>(0).norm();
             if rot > CROSS_CHECK_MAX_ROTATION_RAD || tr > CROSS_CHECK_MAX_TRANSLATION_M {
+                flags.push(warnings.len());
                 warnings.push(format!(
                     "sensor {s}: the sensor-level refinement and the per-view registration disagree by {:.2} degrees and {:.1} cm on its pose relative to sensor {}; the result is not trustworthy to better than that (too few views of it, or views that share little surface with the other sensors)",
                     rot.to_degrees(),
@@ -1372,7 +1443,8 @@ impl Calibrator {
         }
         let tref = vehicle_from_lidar[r];
         let reference_from_lidar = vehicle_from_lidar.iter().map(|t| tref.inverse() * t).collect();
-        Ok(Report {
+        let flags = flags.iter().map(|&i| warnings[i].clone()).collect();
+        let report = Report {
             estimate: Estimate {
                 vehicle_from_lidar,
                 reference: out.reference,
@@ -1397,6 +1469,7 @@ impl Calibrator {
             warnings,
             target_points_initial,
             target_points_final,
-        })
+        };
+        Ok((report, flags))
     }
 }

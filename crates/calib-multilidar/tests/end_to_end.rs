@@ -15,14 +15,26 @@ fn run_with(
     sc: &Scenario,
     seed: u64,
     source: PoseSource,
+    edit: impl FnMut(calib_multilidar::Observation) -> Vec<calib_multilidar::Observation>,
+) -> (Report, calib_synth::multilidar::Data) {
+    run_configured(sc, seed, source, |_| {}, edit)
+}
+
+/// [`run_with`] with a change of the default configuration.
+fn run_configured(
+    sc: &Scenario,
+    seed: u64,
+    source: PoseSource,
+    configure: impl FnOnce(&mut Config),
     mut edit: impl FnMut(calib_multilidar::Observation) -> Vec<calib_multilidar::Observation>,
 ) -> (Report, calib_synth::multilidar::Data) {
     let data = generate(sc, seed);
-    let cfg = Config {
+    let mut cfg = Config {
         initial_vehicle_from_lidar: data.initial_vehicle_from_lidar.clone(),
         target: TargetRegion::Automatic { max_extent_m: 4.0, margin_m: 0.5 },
         ..Config::default()
     };
+    configure(&mut cfg);
     let mut cal = Calibrator::new(cfg).unwrap();
     for o in calib_multilidar::testing::observations_with(sc, &data, source).into_iter().flat_map(&mut edit) {
         // The simulator casts rays only near the target, so sweeps without it are empty; the
@@ -229,18 +241,18 @@ fn max_error_in_sigmas(rep: &Report, data: &calib_synth::multilidar::Data, relat
     worst
 }
 
-/// The warning path: three sensors, seed 13 (see `examples/seed_sweep.rs`), where the early
-/// coarse rounds leave the whole rig with a common roll error of about 0.7 degree that the later
-/// rounds do not remove, and the left sensor 0.8 degree off. The result must not be a confident
-/// wrong answer: it is reported as not trustworthy (the ground-tilt check fires on the rear
-/// sensor, the cross-check on the left one), and the rotations to the vehicle lie within 3
-/// standard deviations of the reported covariances (the tilt gives every sensor the prior's roll
-/// and pitch variance). The rear sensor's relative height (6-7 cm off) is covered only by the
-/// warning.
+/// The warning path: three sensors, seed 13 (see `examples/seed_sweep.rs`), one pass only
+/// (`max_restarts = 0`): the early coarse rounds leave the whole rig with a common roll error
+/// of about 0.7 degree that the later rounds do not remove, and the left sensor 0.8 degree off.
+/// The result must not be a confident wrong answer: it is reported as not trustworthy (the
+/// ground-tilt check fires on the rear sensor, the cross-check on the left one), and the
+/// rotations to the vehicle lie within 3 standard deviations of the reported covariances (the
+/// tilt gives every sensor the prior's roll and pitch variance). The rear sensor's relative
+/// height (6-7 cm off) is covered only by the warning.
 #[test]
 fn u_turn_three_sensors_wrong_result_is_flagged_not_confident() {
     let sc = Scenario::u_turn(true);
-    let (rep, data) = run(&sc, 13);
+    let (rep, data) = run_configured(&sc, 13, PoseSource::PoseAndImu, |c| c.max_restarts = 0, |o| vec![o]);
     let est = &rep.estimate.vehicle_from_lidar;
     let worst_s2s = (1..3).map(|s| common::s2s_err(est, &data.true_vehicle_from_lidar, s).0).fold(0.0, f64::max);
     println!("warnings {:?}", rep.warnings);
@@ -249,6 +261,21 @@ fn u_turn_three_sensors_wrong_result_is_flagged_not_confident() {
     assert!(rep.warnings.iter().any(|w| w.contains("not trustworthy")), "{:?}", rep.warnings);
     let nsig = max_error_in_sigmas(&rep, &data, false);
     assert!(nsig <= 3.0, "a rotation error of {nsig:.1} sigma: a confident wrong answer");
+}
+
+/// The same seed with the default restarts: the flagged first solve is run again from its own
+/// result, which meets the targets; the first solve's flags and the restart stay in
+/// the report, and every error is within 3 reported sigma.
+#[test]
+fn u_turn_three_sensors_flagged_first_solve_is_restarted() {
+    let sc = Scenario::u_turn(true);
+    let (rep, data) = run(&sc, 13);
+    println!("warnings {:?}", rep.warnings);
+    check_uturn(&rep, &data);
+    assert!(rep.warnings.iter().any(|w| w.starts_with("first solve: ") && w.contains("not trustworthy")));
+    assert!(rep.warnings.iter().any(|w| w.contains("run again from its result")), "{:?}", rep.warnings);
+    let nsig = max_error_in_sigmas(&rep, &data, true);
+    assert!(nsig <= 3.0, "an error of {nsig:.1} sigma");
 }
 
 /// The same with three sensors (front, rear, left), none overlapping another; the reported
@@ -260,4 +287,12 @@ fn u_turn_three_sensors() {
     check_uturn(&rep, &data);
     let nsig = max_error_in_sigmas(&rep, &data, true);
     assert!(nsig <= 3.0, "an error of {nsig:.1} sigma");
+}
+
+/// Too many restarts are refused by name.
+#[test]
+fn too_many_restarts_are_refused() {
+    let err = Calibrator::new(Config { max_restarts: 6, ..Config::default() }).unwrap_err();
+    assert!(matches!(err, calib_multilidar::Error::BadConfig { key: "max_restarts", .. }), "{err:?}");
+    assert!(Calibrator::new(Config { max_restarts: 0, ..Config::default() }).is_ok());
 }

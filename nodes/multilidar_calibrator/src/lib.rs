@@ -120,6 +120,10 @@ pub fn spec() -> NodeSpec {
                 .unit("sweeps")
                 .range(1.0, 1e5)
                 .describe("a LiDAR with fewer usable target sweeps is held at its initial guess, with a warning"),
+            ParamSpec::int("max_restarts", 2)
+                .unit("solves")
+                .range(0.0, 5.0)
+                .describe("motion mode: a solve flagged by its own checks is run again from its result, at most this many times (its flags stay in the report)"),
             ParamSpec::double("ground_points_per_target_point", 1.0)
                 .unit("1")
                 .range(0.0, 100.0)
@@ -297,6 +301,7 @@ fn settings(p: &Params) -> anyhow::Result<(Settings, Vec<Sensor>)> {
         ready_min_sweeps_in_view: p.i64("ready_min_sweeps_in_view") as usize,
         seed: p.i64("seed") as u64,
         min_target_sweeps_per_sensor: p.i64("min_target_sweeps_per_sensor") as usize,
+        max_restarts: p.i64("max_restarts") as usize,
         extract: ml::extract::ExtractConfig {
             ground_points_per_target_point: p.f64("ground_points_per_target_point"),
             ..ml::Config::default().extract
