@@ -25,7 +25,7 @@ multilidar_calibrator:
     ready_min_sweeps_in_view: 10
     max_sweeps_per_sensor: 60
     min_target_sweeps_per_sensor: 5     # fewer usable target sweeps: held at the guess, with a warning
-    max_restarts: 2                     # a solve its own checks flag is run again from its result (flags stay)
+    max_restarts: 2                     # a solve its own checks flag or find suspect is run again from its result (flags stay)
     ground_points_per_target_point: 1.0 # ground near the target, fixes height and tilt per view
     max_points_per_sweep: 800
     static_max_sweeps_per_sensor: 3

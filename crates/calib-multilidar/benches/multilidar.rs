@@ -49,13 +49,16 @@ fn end_to_end(reps: usize) {
         let push_s = t_push.elapsed().as_secs_f64();
         let sweeps = cal.progress().sweeps_per_sensor;
         let mut views = Vec::new();
+        let mut restarted = false;
         let solve_s = time_it(reps, || {
             if let Ok(r) = cal.solve() {
                 views = r.usage.views_per_sensor;
+                restarted = r.warnings.iter().any(|w| w.contains("run again from its result"));
             }
         });
         println!(
-            "  {n} LiDARs, sweeps {sweeps:?}, views with the target {views:?}: push {push_s:.2} s, solve {solve_s:.2} s"
+            "  {n} LiDARs, sweeps {sweeps:?}, views with the target {views:?}: push {push_s:.2} s, solve {solve_s:.2} s{}",
+            if restarted { " (including a restart of a flagged or suspect first solve)" } else { "" }
         );
     }
 }

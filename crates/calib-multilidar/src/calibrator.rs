@@ -93,9 +93,11 @@ pub struct Config {
     /// Seed of the internal RANSAC generator.
     pub seed: u64,
     /// Motion mode: a solve whose own checks flag it (the ground-tilt check, the ground-height
-    /// check, the cross-check of the two relative solves) is run again from its own result, at
-    /// most this many times, until the checks pass (0: never). The change between the first
-    /// and the last run joins the covariance.
+    /// check, the cross-check of the two relative solves) or find it suspect (a ground tilt
+    /// below the flag's significance) is run again from its own result, at most this many
+    /// times, until the checks pass (0: never; a suspicion is then only a warning). The first
+    /// solve's flags stay in the report, and the change between the first and the last run
+    /// joins the covariance.
     pub max_restarts: usize,
 }
 
@@ -456,6 +458,13 @@ const GROUND_TILT_MISMATCH_RAD: f64 = 0.3 * std::f64::consts::PI / 180.0;
 /// Significance of a ground tilt (standard deviations of the 2-dof normal difference):
 /// sqrt(13.8), the 99.9 % point of a chi-square with 2 degrees of freedom.
 const GROUND_TILT_SIGMAS: f64 = 3.7;
+/// A tilt above [`GROUND_TILT_MISMATCH_RAD`] but less significant than [`GROUND_TILT_SIGMAS`]
+/// and above this (standard deviations) is suspect: the solve is run again from its result
+/// (see [`Calibrator::solve_motion`]), with no flag. Measured on the U-turn seed sweeps (seeds
+/// 10-30 and 1000-1011, 2 and 3 sensors): correct results showed tilts of at most 0.15 degree
+/// and 1.05 sigma; 2-sensor seed 1006 showed 0.51 degree at 3.63 sigma and was 0.77 degree and
+/// 15 cm off (a common roll error of the rig traded against the rear sensor's height).
+const GROUND_TILT_SUSPECT_SIGMAS: f64 = 2.0;
 /// The sensor-level refinement and the per-view registration disagreeing by more rotation than
 /// this on a sensor's relative pose is reported (rad). On correct synthetic results they agree
 /// to 0.05 degree on the rear sensor, while the per-view registration of the 10-view left
@@ -483,6 +492,33 @@ fn cross_check_relative(fixed: &SolveOutput, free: &SolveOutput) -> Vec<Option<V
             Some(Vector6::new(t.x, t.y, t.z, w.x, w.y, w.z))
         })
         .collect()
+}
+
+/// A vehicle pose's covariance (`[x, y, z]` world, `[roll, pitch, yaw]`) in the chart of the
+/// sensor-to-vehicle covariance (vehicle-frame `[t, rotation vector]`): the position block
+/// turned into the vehicle frame. The Euler-angle block stands for the vehicle-frame rotation
+/// vector, to first order for a vehicle near level.
+fn vehicle_frame_pose_cov(world_from_vehicle: &Isometry3<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
+    let r = world_from_vehicle.rotation.to_rotation_matrix().into_inner().transpose();
+    let mut j = Matrix6::<f64>::identity();
+    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);
+    let c = j * cov * j.transpose();
+    if c.iter().all(|v| v.is_finite()) { (c + c.transpose()) * 0.5 } else { Matrix6::zeros() }
+}
+
+/// One motion-mode solve: its report, the warnings that flag it as not trustworthy (also in
+/// the report) and the findings that make it suspect without a flag (not in the report).
+#[derive(Debug, Clone)]
+struct Pass {
+    report: Report,
+    flags: Vec<String>,
+    suspicions: Vec<String>,
+}
+
+impl Pass {
+    fn is_clean(&self) -> bool {
+        self.flags.is_empty() && self.suspicions.is_empty()
+    }
 }
 
 /// Largest accepted [`Config::max_restarts`].
@@ -948,7 +984,8 @@ impl Calibrator {
     }
 
     /// The motion-mode solve: one pass from the initial extrinsics and, while a pass's own
-    /// checks flag it, passes from the previous pass's result ([`Config::max_restarts`]).
+    /// checks flag it or find it suspect, passes from the previous pass's result
+    /// ([`Config::max_restarts`]).
     ///
     /// Why: the coarse rounds can leave the whole rig with a common rotation error of the order
     /// of a degree that the later rounds, each a correction of the previous one, do not remove;
@@ -960,50 +997,55 @@ impl Calibrator {
     /// but 3-sensor seed 23 passes the checks 1.6 degrees off. So the first pass's flags stay in
     /// the report (prefixed "first solve: "), and the change between the first and the last
     /// pass, which says how far the answer depends on the start, joins the covariance (in both
-    /// charts).
+    /// charts). A suspect first pass (2-sensor seed 1006: a 0.51 degree tilt at 3.6 sigma, 0.77
+    /// degree and 15 cm off with no flag) is restarted the same way (then 0.13 degree, 3.0 cm,
+    /// within its covariance) and its suspicion reported without a flag.
     fn solve_motion(&self) -> Result<Report, Error> {
-        let (first, first_flags) = self.solve_motion_pass(&self.cfg.initial_vehicle_from_lidar)?;
-        if first_flags.is_empty() || self.cfg.max_restarts == 0 {
-            return Ok(first);
+        let first = self.solve_motion_pass(&self.cfg.initial_vehicle_from_lidar)?;
+        if first.is_clean() || self.cfg.max_restarts == 0 {
+            let mut report = first.report;
+            report.warnings.extend(first.suspicions);
+            return Ok(report);
         }
         let mut last = first.clone();
-        let mut flagged = true;
         let mut restarts = 0;
-        while flagged && restarts < self.cfg.max_restarts {
-            let (next, f) = self.solve_motion_pass(&last.estimate.vehicle_from_lidar)?;
-            last = next;
-            flagged = !f.is_empty();
+        while !last.is_clean() && restarts < self.cfg.max_restarts {
+            last = self.solve_motion_pass(&last.report.estimate.vehicle_from_lidar)?;
             restarts += 1;
         }
-        let (a, b) = (&first.estimate, &last.estimate.clone());
+        let still = !last.is_clean();
+        let mut report = last.report;
+        let (a, b) = (&first.report.estimate, &report.estimate.clone());
         let (ra, rb) = (a.reference, b.reference);
         let mut worst = (0f64, 0f64);
         for s in 0..a.vehicle_from_lidar.len() {
             let d = vec_from_iso(&(b.vehicle_from_lidar[s] * a.vehicle_from_lidar[s].inverse()));
-            last.estimate.covariance[s] += d * d.transpose();
+            report.estimate.covariance[s] += d * d.transpose();
             worst.0 = worst.0.max(d.fixed_rows::<3>(3).norm());
             if s != rb && ra == rb {
                 let rel = |e: &Estimate| e.vehicle_from_lidar[rb].inverse() * e.vehicle_from_lidar[s];
                 let dr = vec_from_iso(&(rel(b) * rel(a).inverse()));
-                last.estimate.relative_covariance[s] += dr * dr.transpose();
+                report.estimate.relative_covariance[s] += dr * dr.transpose();
                 worst = (worst.0.max(dr.fixed_rows::<3>(3).norm()), worst.1.max(dr.fixed_rows::<3>(0).norm()));
             }
         }
         // The first solve's flags stay: a restart whose checks pass is closer to the truth on
         // most flagged seeds, but not on all (3-sensor seed 23 passes them 1.6 degrees off).
-        last.warnings.extend(first_flags.iter().map(|w| format!("first solve: {w}")));
-        last.warnings.push(format!(
-            "the first solve's own checks flagged it; it was run again from its result {restarts} time(s){}; the rotations moved by up to {:.2} degrees and the sensor-to-sensor translations by up to {:.1} cm, which joins the covariance",
-            if flagged { " and is still flagged" } else { ", whose checks pass" },
+        // Its suspicions are reported as such.
+        report.warnings.extend(first.flags.iter().chain(&first.suspicions).map(|w| format!("first solve: {w}")));
+        report.warnings.extend(last.suspicions);
+        report.warnings.push(format!(
+            "the first solve's own checks {} it; it was run again from its result {restarts} time(s){}; the rotations moved by up to {:.2} degrees and the sensor-to-sensor translations by up to {:.1} cm, which joins the covariance (a new calibration started from this result would confirm it)",
+            if first.flags.is_empty() { "found it suspect" } else { "flagged" },
+            if still { " and it is still suspect or flagged" } else { ", whose checks pass" },
             worst.0.to_degrees(),
             100.0 * worst.1
         ));
-        Ok(last)
+        Ok(report)
     }
 
-    /// One motion-mode pass from `start` (the extrinsics the registration rounds begin with);
-    /// also the warnings of its own checks that flag the result as not trustworthy.
-    fn solve_motion_pass(&self, start: &[Isometry3<f64>]) -> Result<(Report, Vec<String>), Error> {
+    /// One motion-mode pass from `start` (the extrinsics the registration rounds begin with).
+    fn solve_motion_pass(&self, start: &[Isometry3<f64>]) -> Result<Pass, Error> {
         let n = self.cfg.initial_vehicle_from_lidar.len();
         let (init, meas) = self.motion_measurements()?;
         let traj = ukf::filter_and_smooth(&init, &meas, N_SRC, &self.cfg.ukf)?;
@@ -1039,6 +1081,9 @@ impl Calibrator {
             world: Vec<Vector3<f64>>,
         }
         let mut posed: Vec<Posed> = Vec::new();
+        // Per sensor, the sum of its sweeps' pose covariances in the vehicle frame (see
+        // `vehicle_frame_pose_cov`) and their count.
+        let mut pose_cov_sum = vec![(Matrix6::<f64>::zeros(), 0usize); n];
         for s in &self.sweeps {
             let Some(pc) = traj.pose_at(s.time_s, self.cfg.max_pose_gap_s) else {
                 usage.no_pose[s.sensor] += 1;
@@ -1067,6 +1112,9 @@ impl Calibrator {
                     s.points.iter().map(|p| tf.transform_point(&(*p).into()).coords).collect()
                 }
             };
+            let acc = &mut pose_cov_sum[s.sensor];
+            acc.0 += vehicle_frame_pose_cov(&pc.world_from_vehicle, &pc.covariance);
+            acc.1 += 1;
             posed.push(Posed { sensor: s.sensor, pose: pc.world_from_vehicle, world });
         }
         let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.seed);
@@ -1087,6 +1135,8 @@ impl Calibrator {
         let mut current = start.to_vec();
         // Indices into `warnings` of the messages that flag the result as not trustworthy.
         let mut flags: Vec<usize> = Vec::new();
+        // Findings that call for a restart but flag nothing.
+        let mut suspicions: Vec<String> = Vec::new();
         let min_views = self.cfg.min_target_sweeps_per_sensor;
         let mut last = None;
         let mut final_ground_offsets = vec![None; n];
@@ -1310,6 +1360,19 @@ impl Calibrator {
         for (s, a) in final_ground_tilts.iter().enumerate() {
             if let Some(t) = a
                 && t.angle_rad > GROUND_TILT_MISMATCH_RAD
+                && (GROUND_TILT_SUSPECT_SIGMAS..=GROUND_TILT_SIGMAS).contains(&t.sigmas)
+                && s != out.reference
+                && out.active.get(s).copied().unwrap_or(false)
+            {
+                suspicions.push(format!(
+                    "sensor {s}: its ground near the target is tilted {:.2} degrees ({:.1} sigma) against sensor {}'s after calibration",
+                    t.angle_rad.to_degrees(),
+                    t.sigmas,
+                    out.reference
+                ));
+            }
+            if let Some(t) = a
+                && t.angle_rad > GROUND_TILT_MISMATCH_RAD
                 && t.sigmas > GROUND_TILT_SIGMAS
                 && s != out.reference
                 && out.active.get(s).copied().unwrap_or(false)
@@ -1368,6 +1431,36 @@ impl Calibrator {
                 if act {
                     *c += extra;
                 }
+            }
+        }
+        // The extrinsics are relative to the poses the views are referred to. An error of the
+        // vehicle's pose shared by a sensor's views (a heading the smoother holds a few
+        // hundredths of a degree off through the drive, a position off along the track) moves
+        // that sensor's extrinsic by exactly that error, unseen by the registration. Each
+        // sensor's mean pose covariance over its sweeps (as if fully correlated) joins its
+        // covariance to the vehicle; the sensors see the target at different times (the front
+        // one before the rear one), so the pose errors of their views differ, and the sum of
+        // the sensor's and the reference's joins the relative covariance. Seen before: 2-sensor
+        // seeds reported the reference's yaw to the vehicle to 0.01 degree, 4-5 sigma below its
+        // error, while the smoothed heading was known to 0.028 degree; the rear sensor's
+        // relative position along the track was 1.1-1.4 cm off at 0.4 cm.
+        let mean_pose_cov: Vec<Matrix6<f64>> =
+            pose_cov_sum.iter().map(|(c, k)| if *k > 0 { c / *k as f64 } else { Matrix6::zeros() }).collect();
+        for s in 0..n {
+            if !out.active.get(s).copied().unwrap_or(false) {
+                continue;
+            }
+            // Axes held at their prior keep exactly the prior's variance.
+            let mut c = mean_pose_cov[s];
+            for (a, ok) in out.common_observable.iter().enumerate() {
+                if !ok {
+                    c.row_mut(a).fill(0.0);
+                    c.column_mut(a).fill(0.0);
+                }
+            }
+            out.covariance[s] += c;
+            if s != out.reference {
+                out.relative_covariance[s] += ad * (mean_pose_cov[s] + mean_pose_cov[out.reference]) * ad.transpose();
             }
         }
         for (s, d) in cross_check.iter().enumerate() {
@@ -1470,6 +1563,6 @@ impl Calibrator {
             target_points_initial,
             target_points_final,
         };
-        Ok((report, flags))
+        Ok(Pass { report, flags, suspicions })
     }
 }

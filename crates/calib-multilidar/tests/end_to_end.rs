@@ -296,3 +296,34 @@ fn too_many_restarts_are_refused() {
     assert!(matches!(err, calib_multilidar::Error::BadConfig { key: "max_restarts", .. }), "{err:?}");
     assert!(Calibrator::new(Config { max_restarts: 0, ..Config::default() }).is_ok());
 }
+
+/// A suspect first solve: two sensors, seed 1006, where one pass ends with the rig's common
+/// roll error traded against the rear sensor's height (0.77 degree and 15 cm off) and the only
+/// sign is a ground tilt of 0.5 degree, below the significance that flags a result. One pass
+/// only, the suspicion is a warning; with the default restarts the solve is run again from its
+/// result, which is within 0.2 degree and within its reported 3 sigma, with no flag.
+#[test]
+fn u_turn_two_sensors_suspect_first_solve_is_restarted() {
+    let sc = Scenario::u_turn(false);
+    let (once, data) = run_configured(&sc, 1006, PoseSource::PoseAndImu, |c| c.max_restarts = 0, |o| vec![o]);
+    println!("one pass: warnings {:?}", once.warnings);
+    let (r0, _) = common::s2s_err(&once.estimate.vehicle_from_lidar, &data.true_vehicle_from_lidar, 1);
+    assert!(r0 > 0.2, "seed 1006 now meets the target in one pass ({r0} deg): pick another suspect seed");
+    assert!(once.warnings.iter().any(|w| w.contains("tilted")), "{:?}", once.warnings);
+    let (rep, data) = run(&sc, 1006);
+    println!("restarted: warnings {:?}", rep.warnings);
+    assert!(rep.warnings.iter().any(|w| w.contains("found it suspect")), "{:?}", rep.warnings);
+    assert!(!rep.warnings.iter().any(|w| w.contains("not trustworthy")), "{:?}", rep.warnings);
+    let est = &rep.estimate.vehicle_from_lidar;
+    let (r, t) = common::s2s_err(est, &data.true_vehicle_from_lidar, 1);
+    assert!(r < 0.2, "S2S {r} deg {t} cm");
+    for s in 0..2 {
+        let (rs, _) = common::err(
+            &nalgebra::Isometry3::from_parts(Default::default(), est[s].rotation),
+            &nalgebra::Isometry3::from_parts(Default::default(), data.true_vehicle_from_lidar[s].rotation),
+        );
+        assert!(rs < 0.3, "S2V rotation sensor {s}: {rs} deg");
+    }
+    let nsig = max_error_in_sigmas(&rep, &data, true);
+    assert!(nsig <= 3.0, "an error of {nsig:.1} sigma");
+}

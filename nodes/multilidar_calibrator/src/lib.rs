@@ -123,7 +123,7 @@ pub fn spec() -> NodeSpec {
             ParamSpec::int("max_restarts", 2)
                 .unit("solves")
                 .range(0.0, 5.0)
-                .describe("motion mode: a solve flagged by its own checks is run again from its result, at most this many times (its flags stay in the report)"),
+                .describe("motion mode: a solve its own checks flag or find suspect is run again from its result, at most this many times (its flags stay in the report)"),
             ParamSpec::double("ground_points_per_target_point", 1.0)
                 .unit("1")
                 .range(0.0, 100.0)
