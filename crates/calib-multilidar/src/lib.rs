@@ -70,6 +70,21 @@
 //! refinement's; the difference `d` per sensor is added to its covariances as `d d^T`, and a
 //! difference above 0.5 degree or 8 cm is reported as not trustworthy.
 //!
+//! Restarts. A solve that these checks flag, or find suspect (a ground tilt above 0.3 degree at
+//! 2-3.7 standard deviations), is run again from its own result, up to `max_restarts` times
+//! (default 2): the coarse rounds can leave the rig with a common rotation error of about a
+//! degree that the later rounds do not remove, and from a start within a degree they converge.
+//! The first solve's flags stay in the report ("first solve: ..."), since a restart can pass
+//! the checks and still be off, and the change between the first and the last solve joins both
+//! covariances.
+//!
+//! Pose uncertainty. The extrinsics are relative to the vehicle poses the sweeps are referred
+//! to; an error of those poses shared by a sensor's views (the smoothed heading a few
+//! hundredths of a degree off through the drive) moves the extrinsic by that error, which the
+//! registration cannot see. Each sensor's mean smoothed pose covariance over its sweeps joins
+//! its covariance to the vehicle, and the sensor's plus the reference's join the relative
+//! covariance (the sensors see the target at different times).
+//!
 //! The sensor-to-sensor covariance also carries the refinement's own covariance, cluster-robust
 //! with the views as clusters (`H^-1 (sum_j g_j g_j^T + lag-1 terms) H^-1`): the points of one
 //! view share its pose and model errors, so the point-count covariance would be far too small.
